@@ -1,0 +1,235 @@
+"""One-point (centroid) 8-node hexahedron: small-strain stress, Prony history, bulk viscosity and
+Flanagan–Belytschko hourglass control, accumulated into nodal forces.
+
+Geometry is precomputed on the host (small strain keeps it fixed): the mean gradient vectors
+b_I = (1/V)∫∂N_I/∂x dV [1/m], the hourglass vectors γ_αI [-] and the volume V [m³]. With them
+
+    ε = sym Σ_I u_I ⊗ b_I,          f_I^int = V σ b_I + Σ_α Q_α γ_αI,
+
+where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I)
+or Q_α = c_hg q̇_α (viscous form). References: Flanagan & Belytschko, IJNME 17 (1981) 679–706;
+Belytschko, Liu & Moran, *Nonlinear Finite Elements*, §8.4.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+vec6 = wp.types.vector(length=6, dtype=wp.float32)
+
+HOURGLASS_STIFFNESS = wp.constant(0)
+HOURGLASS_VISCOUS = wp.constant(1)
+HOURGLASS_ENHANCED = wp.constant(2)
+HOURGLASS_NONE = wp.constant(3)
+
+RELAX_ALL = wp.constant(0)
+RELAX_DEVIATORIC = wp.constant(1)
+
+#: below this Δt/τ the Prony factor (τ/Δt)(1 − e^(−Δt/τ)) is evaluated by its Taylor series
+PRONY_SERIES_LIMIT = wp.constant(1.0e-3)
+
+
+@wp.func
+def sym_to_vec6(s: wp.mat33) -> vec6:
+    """Symmetric tensor -> (xx, yy, zz, yz, xz, xy)."""
+    return vec6(s[0, 0], s[1, 1], s[2, 2], s[1, 2], s[0, 2], s[0, 1])
+
+
+@wp.func
+def vec6_to_sym(v: vec6) -> wp.mat33:
+    return wp.mat33(v[0], v[5], v[4], v[5], v[1], v[3], v[4], v[3], v[2])
+
+
+@wp.func
+def isotropic_stress(eps: wp.mat33, lam: float, mu: float) -> wp.mat33:
+    """σ = λ tr(ε) I + 2 μ ε [Pa]."""
+    return lam * wp.trace(eps) * wp.identity(n=3, dtype=float) + 2.0 * mu * eps
+
+
+@wp.func
+def deviator(s: wp.mat33) -> wp.mat33:
+    return s - (wp.trace(s) / 3.0) * wp.identity(n=3, dtype=float)
+
+
+@wp.func
+def compliance_energy(h: wp.mat33, g_mu: float, g_bulk: float) -> float:
+    """h : C⁻¹ : h for an isotropic C with shear modulus g_mu and bulk modulus g_bulk [Pa·(unit)²]."""
+    s = deviator(h)
+    tr = wp.trace(h)
+    return wp.ddot(s, s) / (2.0 * g_mu) + tr * tr / (9.0 * g_bulk)
+
+
+@wp.func
+def prony_factor(x: float) -> float:
+    """(1 − e^(−x)) / x, with x = Δt/τ."""
+    if x < PRONY_SERIES_LIMIT:
+        return 1.0 - 0.5 * x + x * x / 6.0
+    return (1.0 - wp.exp(-x)) / x
+
+
+@wp.kernel
+def eval_hex8_force(
+    # Model:
+    hex_nodes: wp.array2d(dtype=wp.int32),
+    hex_b: wp.array2d(dtype=wp.vec3),
+    hex_gamma: wp.array2d(dtype=wp.vec4),
+    hex_volume: wp.array(dtype=float),
+    hex_length: wp.array(dtype=float),
+    hex_material: wp.array(dtype=wp.int32),
+    hex_hourglass: wp.array(dtype=float),
+    hex_prony_offset: wp.array(dtype=wp.int32),
+    material_lambda: wp.array(dtype=float),
+    material_mu: wp.array(dtype=float),
+    material_density: wp.array(dtype=float),
+    material_wave_speed: wp.array(dtype=float),
+    material_prony_start: wp.array(dtype=wp.int32),
+    material_prony_count: wp.array(dtype=wp.int32),
+    material_relax: wp.array(dtype=wp.int32),
+    prony_g: wp.array(dtype=float),
+    prony_tau: wp.array(dtype=float),
+    # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    hex_prony_in: wp.array(dtype=vec6),
+    hex_dissipation_in: wp.array(dtype=wp.vec3d),
+    # Control / step scalars:
+    dt: float,
+    increment_scale: float,
+    hourglass_mode: int,
+    bulk_linear: float,
+    bulk_quadratic: float,
+    dynamic: int,
+    # State out:
+    hex_prony_out: wp.array(dtype=vec6),
+    hex_energy_out: wp.array(dtype=wp.vec2),
+    hex_dissipation_out: wp.array(dtype=wp.vec3d),
+    hex_stress_out: wp.array(dtype=vec6),
+    node_f: wp.array(dtype=wp.vec3),
+):
+    """Internal force of one hexahedron, subtracted from ``node_f`` [N].
+
+    ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
+    ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
+    displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
+    ``dt`` [s] is the time increment of the Prony recursion. Energies (if the arrays are not empty):
+    ``hex_energy_out`` = (stored strain energy, stored hourglass energy) [J];
+    ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
+    """
+    e = wp.tid()
+    mat = hex_material[e]
+    lam = material_lambda[mat]
+    mu = material_mu[mat]
+    vol = hex_volume[e]
+
+    grad_u = wp.mat33(0.0)
+    grad_v = wp.mat33(0.0)
+    q0 = wp.vec3(0.0)
+    q1 = wp.vec3(0.0)
+    q2 = wp.vec3(0.0)
+    q3 = wp.vec3(0.0)
+    qd0 = wp.vec3(0.0)
+    qd1 = wp.vec3(0.0)
+    qd2 = wp.vec3(0.0)
+    qd3 = wp.vec3(0.0)
+    for a in range(8):
+        n = hex_nodes[e, a]
+        u = node_u[n]
+        v = node_v[n]
+        b = hex_b[e, a]
+        g = hex_gamma[e, a]
+        grad_u += wp.outer(u, b)
+        grad_v += wp.outer(v, b)
+        q0 += g[0] * u
+        q1 += g[1] * u
+        q2 += g[2] * u
+        q3 += g[3] * u
+        qd0 += g[0] * v
+        qd1 += g[1] * v
+        qd2 += g[2] * v
+        qd3 += g[3] * v
+
+    eps = 0.5 * (grad_u + wp.transpose(grad_u))
+    rate = 0.5 * (grad_v + wp.transpose(grad_v))  # strain rate [1/s] (or increment, static)
+    sigma0 = isotropic_stress(eps, lam, mu)
+    energy_strain = float(0.0)
+    diss_prony = float(0.0)
+
+    count = material_prony_count[mat]
+    sigma = sigma0
+    if count > 0:
+        start = material_prony_start[mat]
+        relax = material_relax[mat]
+        bulk = lam + 2.0 * mu / 3.0
+        dsig0 = isotropic_stress(rate * increment_scale, lam, mu)
+        if relax == RELAX_DEVIATORIC:
+            dsig0 = deviator(dsig0)
+        gsum = float(0.0)
+        hsum = wp.mat33(0.0)
+        offset = hex_prony_offset[e]
+        for i in range(count):
+            gi = prony_g[start + i]
+            x = dt / prony_tau[start + i]
+            h = wp.exp(-x) * vec6_to_sym(hex_prony_in[offset + i]) + gi * prony_factor(x) * dsig0
+            hex_prony_out[offset + i] = sym_to_vec6(h)
+            hsum += h
+            gsum += gi
+            if gi > 0.0:
+                w = compliance_energy(h, gi * mu, gi * bulk)
+                energy_strain += 0.5 * w * vol
+                diss_prony += w * vol * dt / prony_tau[start + i]
+        if relax == RELAX_DEVIATORIC:
+            sigma = (sigma0 - deviator(sigma0)) + (1.0 - gsum) * deviator(sigma0) + hsum
+            energy_strain += 0.5 * wp.ddot(sigma0 - deviator(sigma0), eps) * vol
+            energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(deviator(sigma0), eps) * vol
+        else:
+            sigma = (1.0 - gsum) * sigma0 + hsum
+            energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(sigma0, eps) * vol
+    else:
+        energy_strain = 0.5 * wp.ddot(sigma0, eps) * vol
+
+    # bulk viscosity (ABAQUS/Explicit form): linear always, quadratic only in compression
+    diss_bulk = float(0.0)
+    if dynamic != 0:
+        rho = material_density[mat]
+        cd = material_wave_speed[mat]
+        le = hex_length[e]
+        evol = wp.trace(rate)
+        pbv = bulk_linear * rho * cd * le * evol
+        if evol < 0.0:
+            pbv -= rho * (bulk_quadratic * le * evol) * (bulk_quadratic * le * evol)
+        sigma += pbv * wp.identity(n=3, dtype=float)
+        diss_bulk = pbv * evol * vol * dt
+
+    # hourglass resultants
+    Q0 = wp.vec3(0.0)
+    Q1 = wp.vec3(0.0)
+    Q2 = wp.vec3(0.0)
+    Q3 = wp.vec3(0.0)
+    energy_hg = float(0.0)
+    diss_hg = float(0.0)
+    khg = hex_hourglass[e]
+    if hourglass_mode == HOURGLASS_STIFFNESS:
+        Q0 = khg * q0
+        Q1 = khg * q1
+        Q2 = khg * q2
+        Q3 = khg * q3
+        energy_hg = 0.5 * khg * (wp.dot(q0, q0) + wp.dot(q1, q1) + wp.dot(q2, q2) + wp.dot(q3, q3))
+    elif hourglass_mode == HOURGLASS_VISCOUS and dynamic != 0:
+        Q0 = khg * qd0
+        Q1 = khg * qd1
+        Q2 = khg * qd2
+        Q3 = khg * qd3
+        diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
+
+    for a in range(8):
+        g = hex_gamma[e, a]
+        f = vol * (sigma * hex_b[e, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
+        wp.atomic_sub(node_f, hex_nodes[e, a], f)
+
+    if hex_energy_out.shape[0] > 0:
+        hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)
+        hex_dissipation_out[e] = hex_dissipation_in[e] + wp.vec3d(
+            wp.float64(diss_bulk), wp.float64(diss_prony), wp.float64(diss_hg)
+        )
+    if hex_stress_out.shape[0] > 0:
+        hex_stress_out[e] = sym_to_vec6(sigma)

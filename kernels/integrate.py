@@ -1,0 +1,107 @@
+"""Central-difference time integration of the nodes, with fixed DOFs and energy accounting.
+
+    v_{n+1/2} = v_{n-1/2} + Δt a_n,    u_{n+1} = u_n + Δt v_{n+1/2},
+    a_n = (f_n + f_const + m g − α m v_{n-1/2}) / m
+
+where f_n [N] is the sum of internal (negative), connector, boundary and external forces, f_const a
+constant nodal force (the preload reactions of an absorbing boundary, for example), g gravity
+[m/s²] and α a mass-proportional damping rate [1/s] (dynamic relaxation). A DOF with free mask 0
+keeps zero velocity and its current displacement.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def integrate_nodes(
+    # Model:
+    node_mass: wp.array(dtype=float),
+    node_free: wp.array(dtype=wp.vec3),
+    node_f_const: wp.array(dtype=wp.vec3),
+    # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    node_work_in: wp.array(dtype=wp.vec3d),
+    node_f: wp.array(dtype=wp.vec3),
+    node_f_ext: wp.array(dtype=wp.vec3),
+    # Control / step scalars:
+    gravity: wp.vec3,
+    mass_damping: float,
+    dt: float,
+    # State out:
+    node_u_out: wp.array(dtype=wp.vec3),
+    node_v_out: wp.array(dtype=wp.vec3),
+    node_work_out: wp.array(dtype=wp.vec3d),
+):
+    """Advance one node. ``node_work`` holds (external work, mass-damping dissipation) accumulated
+    over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} + v_{n+1/2})/2 [J]."""
+    i = wp.tid()
+    m = node_mass[i]
+    free = node_free[i]
+    v = node_v[i]
+    f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
+    f_damp = -mass_damping * m * v
+    a = (node_f[i] + f_ext + f_damp) / m
+    v_new = wp.cw_mul(v + dt * a, free)
+    node_v_out[i] = v_new
+    node_u_out[i] = node_u[i] + dt * v_new
+    if node_work_out.shape[0] > 0:
+        v_mid = 0.5 * (v + v_new)
+        w = node_work_in[i]
+        node_work_out[i] = wp.vec3d(
+            w[0] + wp.float64(wp.dot(f_ext, v_mid) * dt),
+            w[1] - wp.float64(wp.dot(f_damp, v_mid) * dt),
+            wp.float64(0.5 * m * wp.dot(v_mid, v_mid)),
+        )
+
+
+@wp.kernel
+def advance_time(time_in: wp.array(dtype=wp.float64), dt: float, time_out: wp.array(dtype=wp.float64)):
+    """Simulated time [s] kept on the device so a captured step loop needs no host input."""
+    time_out[0] = time_in[0] + wp.float64(dt)
+
+
+@wp.kernel
+def apply_nodal_loads(
+    # Model:
+    load_node: wp.array(dtype=wp.int32),
+    load_force: wp.array(dtype=wp.vec3),
+    load_amplitude: wp.array(dtype=wp.int32),
+    amplitude_start: wp.array(dtype=wp.int32),
+    amplitude_count: wp.array(dtype=wp.int32),
+    amplitude_time: wp.array(dtype=float),
+    amplitude_value: wp.array(dtype=float),
+    # State in:
+    time: wp.array(dtype=wp.float64),
+    # State out:
+    node_f_ext: wp.array(dtype=wp.vec3),
+):
+    """Add load k's force [N] × its piecewise-linear amplitude at the current time to its node.
+    Before the first and after the last point the amplitude holds its end value."""
+    k = wp.tid()
+    amp = float(1.0)
+    a = load_amplitude[k]
+    if a >= 0:
+        t = float(time[0])
+        s = amplitude_start[a]
+        c = amplitude_count[a]
+        amp = amplitude_value[s + c - 1]
+        if t <= amplitude_time[s]:
+            amp = amplitude_value[s]
+        else:
+            for j in range(c - 1):
+                t0 = amplitude_time[s + j]
+                t1 = amplitude_time[s + j + 1]
+                if t >= t0 and t < t1:
+                    w = (t - t0) / (t1 - t0)
+                    amp = (1.0 - w) * amplitude_value[s + j] + w * amplitude_value[s + j + 1]
+    wp.atomic_add(node_f_ext, load_node[k], amp * load_force[k])
+
+
+@wp.kernel
+def mask_vectors(node_free: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
+    """Zero the fixed components of a nodal vector field (static solves)."""
+    i = wp.tid()
+    x[i] = wp.cw_mul(x[i], node_free[i])

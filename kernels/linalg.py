@@ -1,0 +1,33 @@
+"""Small vector kernels of the matrix-free static solve (operator combination, Jacobi scaling)."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def combine_operator(free: wp.array(dtype=wp.vec3), neg_Ax: wp.array(dtype=wp.vec3), y: wp.array(dtype=wp.vec3),
+             alpha: float, beta: float, z: wp.array(dtype=wp.vec3)):
+    """z = α (K x) + β y on the free DOFs, given −K x accumulated as a force."""
+    i = wp.tid()
+    z[i] = alpha * wp.cw_mul(-neg_Ax[i], free[i]) + beta * y[i]
+
+
+@wp.kernel
+def scale_combine(diag_inv: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), y: wp.array(dtype=wp.vec3),
+                   alpha: float, beta: float, z: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    z[i] = alpha * wp.cw_mul(diag_inv[i], x[i]) + beta * y[i]
+
+
+@wp.kernel
+def add_external_forces(mass: wp.array(dtype=float), free: wp.array(dtype=wp.vec3), f_const: wp.array(dtype=wp.vec3),
+                  f_ext: wp.array(dtype=wp.vec3), gravity: wp.vec3, rhs: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    rhs[i] = wp.cw_mul(rhs[i] + f_ext[i] + f_const[i] + mass[i] * gravity, free[i])
+
+
+@wp.kernel
+def add_vectors(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    out[i] = a[i] + b[i]

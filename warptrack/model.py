@@ -1,0 +1,158 @@
+"""The static :class:`Model` (struct-of-arrays on a Warp device), the per-step :class:`State` and the
+time-varying :class:`Control`.
+
+Shapes use the entity counts: ``node_count`` N, ``hex_count`` M, ``connector_count`` C,
+``face_count`` F (absorbing faces), ``load_count`` L. Arrays of an absent entity have length 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels.hex8 import vec6
+from .materials import Material
+from .mesh import Mesh
+
+
+@dataclass
+class Control:
+    """Inputs that may change between steps without rebuilding the model.
+
+    Attributes:
+        gravity: gravitational acceleration [m/s²], (3,); z is up, so (0, 0, −9.81) is Earth's.
+        mass_damping: mass-proportional damping rate α [1/s] (0 in a dynamic run; > 0 for
+            dynamic relaxation).
+    """
+
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass_damping: float = 0.0
+
+
+class Model:
+    """Everything about a simulation that does not change from step to step.
+
+    Node arrays: ``node_x0`` reference coordinates [m] (N, vec3); ``node_mass`` lumped mass [kg] (N);
+    ``node_free`` 1/0 per DOF (N, vec3); ``node_f_const`` constant nodal force [N] (N, vec3);
+    ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3).
+    Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_b`` mean gradients [1/m] (M, 8, vec3);
+    ``hex_gamma`` hourglass vectors (M, 8, vec4); ``hex_volume`` [m³]; ``hex_length`` [m];
+    ``hex_material`` (M); ``hex_hourglass_stiffness`` k_hg [N/m] and ``hex_hourglass_damping``
+    c_hg [N·s/m] (M); ``hex_prony_offset`` first history slot (M, −1 if elastic).
+    Material arrays (per material): ``material_lambda``, ``material_mu`` [Pa], ``material_density``
+    [kg/m³], ``material_wave_speed`` P-wave speed [m/s], ``material_prony_start``/``_count``,
+    ``material_relax``; ``prony_g`` [-] and ``prony_tau`` [s] flat over all materials.
+    Connectors: ``connector_node_a``/``_b`` (b = −1: ground), ``connector_axis`` (0/1/2, −1 all),
+    ``connector_stiffness`` [N/m], ``connector_damping`` [N·s/m].
+    Absorbing faces: ``face_nodes`` (F, 4), ``face_normal`` (F, vec3), ``face_area`` [m²],
+    ``face_impedance`` (ρV_p, ρV_s) [Pa·s/m], ``face_spring`` (k_n, k_t) [Pa/m].
+    Loads: ``load_node``, ``load_force`` [N], ``load_amplitude`` (−1: constant); amplitude tables
+    ``amplitude_start``/``_count``, ``amplitude_time`` [s], ``amplitude_value`` [-].
+    """
+
+    def __init__(self, device):
+        self.device = wp.get_device(device)
+        self.mesh: Mesh | None = None
+        self.materials: list[Material] = []
+        self.prony_history_count = 0
+        self.extensions: dict = {}
+
+    # counts -------------------------------------------------------------------------------
+    @property
+    def node_count(self) -> int:
+        return self.node_x0.shape[0]
+
+    @property
+    def hex_count(self) -> int:
+        return self.hex_nodes.shape[0]
+
+    @property
+    def connector_count(self) -> int:
+        return self.connector_node_a.shape[0]
+
+    @property
+    def face_count(self) -> int:
+        return self.face_nodes.shape[0]
+
+    @property
+    def load_count(self) -> int:
+        return self.load_node.shape[0]
+
+    def state(self, track_energy: bool = True, record_stress: bool = False) -> "State":
+        """A zero state (at rest, undeformed, t = 0) on the model's device."""
+        return State(self, track_energy=track_energy, record_stress=record_stress)
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the model's device arrays."""
+        return sum(a.capacity for a in vars(self).values() if isinstance(a, wp.array))
+
+
+class State:
+    """Everything that changes from step to step (displacements, velocities, histories, energies).
+
+    Attributes:
+        node_u: displacement u_n [m] (N, vec3).
+        node_v: velocity v_{n−1/2} [m/s] (N, vec3).
+        time: simulated time [s] (1, float64), kept on the device.
+        hex_prony: Prony history stresses h_i [Pa] (model.prony_history_count, vec6).
+        hex_energy: (stored strain energy, stored hourglass energy) [J] per element (M, vec2), or empty.
+        hex_dissipation: accumulated (bulk viscosity, Prony, viscous hourglass) dissipation [J]
+            (M, vec3d), or empty.
+        hex_stress: Cauchy stress (xx, yy, zz, yz, xz, xy) [Pa] (M, vec6), or empty.
+        node_work: accumulated (external work, mass-damping dissipation) [J] and kinetic energy [J]
+            (N, vec3d), or empty.
+        connector_force: force of each connector [N] (C, vec3).
+        connector_energy: (stored spring energy, accumulated dashpot dissipation) [J] (C, vec2d),
+            or empty.
+        face_energy: (stored spring energy, accumulated dashpot dissipation) [J] of the absorbing
+            faces (F, vec2d), or empty.
+    """
+
+    def __init__(self, model: Model, track_energy: bool = True, record_stress: bool = False):
+        d = model.device
+        N, M, C, F = model.node_count, model.hex_count, model.connector_count, model.face_count
+        e = 1 if track_energy else 0
+        self.track_energy = track_energy
+        self.node_u = wp.zeros(N, dtype=wp.vec3, device=d)
+        self.node_v = wp.zeros(N, dtype=wp.vec3, device=d)
+        self.time = wp.zeros(1, dtype=wp.float64, device=d)
+        self.hex_prony = wp.zeros(model.prony_history_count, dtype=vec6, device=d)
+        self.hex_energy = wp.zeros(M * e, dtype=wp.vec2, device=d)
+        self.hex_dissipation = wp.zeros(M * e, dtype=wp.vec3d, device=d)
+        self.hex_stress = wp.zeros(M if record_stress else 0, dtype=vec6, device=d)
+        self.node_work = wp.zeros(N * e, dtype=wp.vec3d, device=d)
+        self.connector_force = wp.zeros(C, dtype=wp.vec3, device=d)
+        self.connector_energy = wp.zeros(C * e, dtype=wp.vec2d, device=d)
+        self.face_energy = wp.zeros(F * e, dtype=wp.vec2d, device=d)
+        self.extensions: dict = {}
+        for ext in model.extensions.values():
+            if hasattr(ext, "init_state"):
+                ext.init_state(self)
+
+    def arrays(self) -> dict[str, wp.array]:
+        """All device arrays of the state, by name (extensions' arrays included)."""
+        out = {k: v for k, v in vars(self).items() if isinstance(v, wp.array)}
+        for name, ext in self.extensions.items():
+            for k, v in vars(ext).items():
+                if isinstance(v, wp.array):
+                    out[f"{name}.{k}"] = v
+        return out
+
+    def assign(self, other: "State") -> None:
+        """Copy every array of ``other`` into this state (same model)."""
+        mine = self.arrays()
+        for k, v in other.arrays().items():
+            wp.copy(mine[k], v)
+
+    def to_numpy(self) -> dict[str, np.ndarray]:
+        """Host copies of all arrays (synchronises)."""
+        return {k: v.numpy() for k, v in self.arrays().items()}
+
+    def load_numpy(self, data: dict[str, np.ndarray]) -> None:
+        """Restore arrays saved by :meth:`to_numpy` (checkpoints)."""
+        mine = self.arrays()
+        for k, v in data.items():
+            if k in mine:
+                mine[k].assign(v)

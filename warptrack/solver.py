@@ -1,0 +1,380 @@
+"""ExplicitSolver: central-difference dynamics, the stable time step, energies, and a matrix-free
+static / quasi-static solve on the same kernels.
+
+``step(state_in, state_out, control, dt)`` only launches kernels: no host synchronisation and no
+allocation, so a loop of steps can be captured into a CUDA graph.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels import absorbing as k_absorbing
+from .kernels import connectors as k_connectors
+from .kernels import hex8 as k_hex8
+from .kernels import integrate as k_integrate
+from .kernels import linalg as k_linalg
+from .model import Control, Model, State
+
+HOURGLASS_MODES = {
+    "stiffness": k_hex8.HOURGLASS_STIFFNESS,
+    "viscous": k_hex8.HOURGLASS_VISCOUS,
+    "enhanced": k_hex8.HOURGLASS_ENHANCED,
+    "none": k_hex8.HOURGLASS_NONE,
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SolverConfig:
+    """Settings of the explicit solver.
+
+    Attributes:
+        hourglass: hourglass control: ``"stiffness"`` (default), ``"viscous"``, ``"enhanced"`` or
+            ``"none"`` (only for demonstrating hourglass modes).
+        bulk_linear: linear bulk-viscosity coefficient b1 [-] (ABAQUS default 0.06).
+        bulk_quadratic: quadratic bulk-viscosity coefficient b2 [-] (ABAQUS default 1.2).
+        safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
+    """
+
+    hourglass: str = "stiffness"
+    bulk_linear: float = 0.06
+    bulk_quadratic: float = 1.2
+    safety_factor: float = 0.9
+
+    def __post_init__(self):
+        if self.hourglass not in HOURGLASS_MODES:
+            raise ValueError(f"hourglass = {self.hourglass!r} is not one of {sorted(HOURGLASS_MODES)}")
+        if not (0.0 <= self.bulk_linear <= 1.0):
+            raise ValueError(f"bulk_linear = {self.bulk_linear} is outside [0, 1]")
+        if not (0.0 <= self.bulk_quadratic <= 5.0):
+            raise ValueError(f"bulk_quadratic = {self.bulk_quadratic} is outside [0, 5]")
+        if not (0.0 < self.safety_factor <= 1.0):
+            raise ValueError(f"safety_factor = {self.safety_factor} is outside (0, 1]")
+
+
+# -- host wrappers, one per kernel ------------------------------------------------------------
+
+def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
+                     prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
+                     dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f):
+    """Internal forces of all hexahedra, subtracted from ``node_f`` [N]."""
+    if model.hex_count == 0:
+        return
+    wp.launch(
+        k_hex8.eval_hex8_force,
+        dim=model.hex_count,
+        inputs=[
+            model.hex_nodes, model.hex_b, model.hex_gamma, model.hex_volume, model.hex_length,
+            model.hex_material, hourglass_coeff, model.hex_prony_offset,
+            model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
+            model.material_prony_start, model.material_prony_count, model.material_relax,
+            model.prony_g, model.prony_tau,
+            node_u, node_v, prony_in, dissipation_in,
+            float(dt), float(increment_scale), int(hourglass_mode), float(bulk_linear),
+            float(bulk_quadratic), int(dynamic),
+        ],
+        outputs=[prony_out, energy_out, dissipation_out, stress_out, node_f],
+        device=model.device,
+    )
+
+
+def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, force_out,
+                          energy_out, node_f):
+    """Spring–dashpot forces of all connectors, added to ``node_f`` [N]."""
+    if model.connector_count == 0:
+        return
+    wp.launch(
+        k_connectors.eval_connector_force,
+        dim=model.connector_count,
+        inputs=[
+            model.connector_node_a, model.connector_node_b, model.connector_axis,
+            model.connector_stiffness, model.connector_damping,
+            node_u, node_v, energy_in, float(dt), int(damping_on),
+        ],
+        outputs=[force_out, energy_out, node_f],
+        device=model.device,
+    )
+
+
+def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f):
+    """Absorbing-boundary tractions of all faces, added to ``node_f`` [N]."""
+    if model.face_count == 0:
+        return
+    wp.launch(
+        k_absorbing.eval_absorbing_force,
+        dim=model.face_count,
+        inputs=[
+            model.face_nodes, model.face_normal, model.face_area, model.face_impedance,
+            model.face_spring, model.node_u_ref, node_u, node_v, energy_in, float(dt), int(damping_on),
+        ],
+        outputs=[energy_out, node_f],
+        device=model.device,
+    )
+
+
+def apply_nodal_loads(model: Model, time, node_f_ext):
+    """External nodal loads × amplitude at ``time`` [s], added to ``node_f_ext`` [N]."""
+    if model.load_count == 0:
+        return
+    wp.launch(
+        k_integrate.apply_nodal_loads,
+        dim=model.load_count,
+        inputs=[
+            model.load_node, model.load_force, model.load_amplitude, model.amplitude_start,
+            model.amplitude_count, model.amplitude_time, model.amplitude_value, time,
+        ],
+        outputs=[node_f_ext],
+        device=model.device,
+    )
+
+
+def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
+                    state_out: State):
+    """Central-difference update of all nodes."""
+    wp.launch(
+        k_integrate.integrate_nodes,
+        dim=model.node_count,
+        inputs=[
+            model.node_mass, model.node_free, model.node_f_const,
+            state_in.node_u, state_in.node_v, state_in.node_work, node_f, node_f_ext,
+            wp.vec3(*control.gravity), float(control.mass_damping), float(dt),
+        ],
+        outputs=[state_out.node_u, state_out.node_v, state_out.node_work],
+        device=model.device,
+    )
+
+
+def advance_time(model: Model, state_in: State, dt, state_out: State):
+    """t_{n+1} = t_n + Δt on the device."""
+    wp.launch(k_integrate.advance_time, dim=1, inputs=[state_in.time, float(dt)],
+              outputs=[state_out.time], device=model.device)
+
+
+class ExplicitSolver:
+    """Explicit central-difference solver over a :class:`Model`."""
+
+    def __init__(self, model: Model, config: SolverConfig | None = None):
+        self.model = model
+        self.config = config or SolverConfig()
+        self.hourglass_mode = HOURGLASS_MODES[self.config.hourglass]
+        d = model.device
+        N = model.node_count
+        # scratch, allocated once
+        self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
+        self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
+        self._empty_vec2 = wp.zeros(0, dtype=wp.vec2, device=d)
+        self._empty_vec3d = wp.zeros(0, dtype=wp.vec3d, device=d)
+        self._empty_vec2d = wp.zeros(0, dtype=wp.vec2d, device=d)
+        self._empty_vec6 = wp.zeros(0, dtype=k_hex8.vec6, device=d)
+        self._empty_vec3 = wp.zeros(0, dtype=wp.vec3, device=d)
+        self._zero_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
+        self._scratch_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
+        self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
+        self._static = None
+
+    # -- time step ---------------------------------------------------------------------------
+    def hourglass_coefficients(self, dynamic: bool = True) -> wp.array:
+        """Per-element hourglass stiffness [N/m] or damping [N·s/m] for the active mode."""
+        if self.config.hourglass == "viscous" and dynamic:
+            return self.model.hex_hourglass_damping
+        return self.model.hex_hourglass_stiffness
+
+    def stable_dt(self) -> float:
+        """Stable time step [s] × safety factor.
+
+        Elements: Δt = (L_e / c_d)(sqrt(1 + ξ²) − ξ) with L_e = V/A_max, c_d the instantaneous
+        dilatational speed and ξ = b1 (linear bulk viscosity), as in ABAQUS/Explicit's element-by-
+        element estimate. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b). Dashpots (connectors
+        and absorbing faces): Δt = 2 m / c_node for the damping each node carries.
+        """
+        m = self.model
+        geo = m.geometry
+        cd = np.array([mat.p_wave_speed for mat in m.materials])[m.mesh.hex_material]
+        xi = self.config.bulk_linear
+        dt = float(np.min(geo.length / cd)) * (math.sqrt(1 + xi * xi) - xi)
+        mass = m.host["node_mass"]
+        c_node = np.zeros(m.node_count)
+        con = m.host["connectors"]
+        if len(con):
+            a = con[:, 0].astype(int)
+            b = con[:, 1].astype(int)
+            inv_m = 1.0 / mass[a] + np.where(b >= 0, 1.0 / mass[np.maximum(b, 0)], 0.0)
+            omega = np.sqrt(con[:, 2] * inv_m)
+            if np.any(omega > 0):
+                dt = min(dt, float(2.0 / omega.max()))
+            np.add.at(c_node, a, con[:, 3])
+            np.add.at(c_node, b[b >= 0], con[b >= 0, 3])
+        fn = m.host["face_nodes"]
+        if len(fn):
+            c_face = 0.25 * m.host["face_area"] * m.host["face_impedance"].max(axis=1)
+            np.add.at(c_node, fn, c_face[:, None])
+        if np.any(c_node > 0):
+            dt = min(dt, float(np.min(2.0 * mass[c_node > 0] / c_node[c_node > 0])))
+        return self.config.safety_factor * dt
+
+    # -- one explicit step -------------------------------------------------------------------
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only)."""
+        model = self.model
+        cfg = self.config
+        self.node_f.zero_()
+        self.node_f_ext.zero_()
+        eval_hex8_forces(
+            model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
+            state_in.node_v, state_in.hex_prony, state_in.hex_dissipation, dt, dt,
+            cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
+            state_out.hex_dissipation, state_out.hex_stress, self.node_f,
+        )
+        eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
+                              state_out.connector_force, state_out.connector_energy, self.node_f)
+        eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
+                              state_out.face_energy, self.node_f)
+        apply_nodal_loads(model, state_in.time, self.node_f_ext)
+        for ext in model.extensions.values():
+            ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
+        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out)
+        for ext in model.extensions.values():
+            ext.advance(model, state_in, state_out, control, dt)
+        advance_time(model, state_in, dt, state_out)
+
+    # -- energies ----------------------------------------------------------------------------
+    def energies(self, state: State) -> dict[str, float]:
+        """Energy account of a state written by :meth:`step` (host sync) [J].
+
+        Keys: kinetic, strain (elements and springs, stored), hourglass (stored + viscous
+        dissipation), dissipated_bulk_viscosity, dissipated_prony, dissipated_dashpots,
+        dissipated_absorbing, dissipated_mass_damping, external_work, balance
+        (= kinetic + strain + hourglass + dissipated − external_work; 0 for a perfect integration).
+        """
+        if not state.track_energy:
+            raise ValueError("energies: the state was created with track_energy=False")
+        he = state.hex_energy.numpy().astype(np.float64)
+        hd = state.hex_dissipation.numpy()
+        nw = state.node_work.numpy()
+        ce = state.connector_energy.numpy().reshape(-1, 2)
+        fe = state.face_energy.numpy().reshape(-1, 2)
+        out = {
+            "kinetic": float(nw[:, 2].sum()) if nw.size else 0.0,
+            "strain": float(he[:, 0].sum() + ce[:, 0].sum() + fe[:, 0].sum()),
+            "hourglass": float(he[:, 1].sum() + hd[:, 2].sum()),
+            "dissipated_bulk_viscosity": float(hd[:, 0].sum()),
+            "dissipated_prony": float(hd[:, 1].sum()),
+            "dissipated_dashpots": float(ce[:, 1].sum()),
+            "dissipated_absorbing": float(fe[:, 1].sum()),
+            "dissipated_mass_damping": float(nw[:, 1].sum()) if nw.size else 0.0,
+            "external_work": float(nw[:, 0].sum()) if nw.size else 0.0,
+        }
+        for ext in self.model.extensions.values():
+            if hasattr(ext, "energies"):
+                for k, v in ext.energies(state).items():
+                    out[k] = out.get(k, 0.0) + v
+        dissipated = sum(v for k, v in out.items() if k.startswith("dissipated_"))
+        out["balance"] = out["kinetic"] + out["strain"] + out["hourglass"] + dissipated - out["external_work"]
+        return out
+
+    # -- static / quasi-static ---------------------------------------------------------------
+    def solve_static(self, state_in: State, state_out: State, control: Control, dt: float = math.inf,
+                     tol: float = 1e-7, maxiter: int | None = None) -> dict:
+        """Equilibrium at t_{n+1} = t_n + dt by matrix-free, Jacobi-preconditioned CG.
+
+        ``dt`` [s] is the time increment of the viscoelastic (Prony) recursion: over it the strain
+        varies linearly, so the step is implicit in time and unconditionally stable; ``dt = inf``
+        gives the fully relaxed (long-term) equilibrium and leaves no Prony history. The system is
+        linear (small strain), so one CG solve per increment is exact to ``tol`` (relative residual).
+        Velocities are zero in ``state_out``. Returns {iterations, residual, tolerance}.
+        """
+        import warp.optim.linear as wpl
+
+        model = self.model
+        d = model.device
+        N = model.node_count
+        if self._static is None:
+            self._static = dict(
+                rhs=wp.zeros(N, dtype=wp.vec3, device=d),
+                du=wp.zeros(N, dtype=wp.vec3, device=d),
+                Ax=wp.zeros(N, dtype=wp.vec3, device=d),
+            )
+        s = self._static
+        dt = float(dt)
+        hg_mode = k_hex8.HOURGLASS_STIFFNESS if self.config.hourglass == "viscous" else self.hourglass_mode
+        hg = self.hourglass_coefficients(False)
+        inc_scale = 1.0
+
+        def internal(u, du, prony_in, prony_out, out):
+            eval_hex8_forces(model, hg_mode, hg, u, du, prony_in, self._empty_vec3d, dt, inc_scale,
+                             0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
+                             self._empty_vec6, out)
+            eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3,
+                                  self._empty_vec2d, out)
+            eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
+
+        def matvec(x, y, z, alpha, beta):
+            s["Ax"].zero_()
+            internal(x, x, self._zero_prony, self._scratch_prony, s["Ax"])
+            wp.launch(k_linalg.combine_operator, dim=N, inputs=[model.node_free, s["Ax"], y, float(alpha), float(beta)],
+                      outputs=[z], device=d)
+
+        # right-hand side: residual of the current state at the new time
+        advance_time(model, state_in, 0.0 if math.isinf(dt) else dt, state_out)
+        s["rhs"].zero_()
+        internal(state_in.node_u, self._zero_nodes, state_in.hex_prony, self._scratch_prony, s["rhs"])
+        self.node_f_ext.zero_()
+        apply_nodal_loads(model, state_out.time, self.node_f_ext)
+        wp.launch(k_linalg.add_external_forces, dim=N,
+                  inputs=[model.node_mass, model.node_free, model.node_f_const, self.node_f_ext,
+                          wp.vec3(*control.gravity)],
+                  outputs=[s["rhs"]], device=d)
+        diag = self._jacobi_inverse()
+        A = wpl.LinearOperator(shape=(N, N), dtype=wp.vec3, device=d, matvec=matvec)
+        Minv = wpl.LinearOperator(
+            shape=(N, N), dtype=wp.vec3, device=d,
+            matvec=lambda x, y, z, alpha, beta: wp.launch(
+                k_linalg.scale_combine, dim=N, inputs=[diag, x, y, float(alpha), float(beta)], outputs=[z], device=d
+            ),
+        )
+        s["du"].zero_()
+        iters, resid, atol = wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=maxiter or 20 * N, M=Minv,
+                                    check_every=25, use_cuda_graph=False)
+        # new state: u + du, Prony history updated over the increment
+        wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u], device=d)
+        state_out.node_v.zero_()
+        if model.prony_history_count:
+            s["Ax"].zero_()
+            internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
+        return {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol)}
+
+    def _jacobi_inverse(self) -> wp.array:
+        """Inverse diagonal of the instantaneous stiffness (Jacobi preconditioner), cached."""
+        if getattr(self, "_diag_inv", None) is not None:
+            return self._diag_inv
+        m = self.model
+        geo = m.geometry
+        mats = m.materials
+        mat_of = m.mesh.hex_material
+        lam = np.array([x.lame_lambda for x in mats])[mat_of]
+        mu = np.array([x.shear_modulus for x in mats])[mat_of]
+        b2 = geo.b ** 2  # [M, 8, 3]
+        V = geo.volume[:, None, None]
+        diag_e = V * ((lam + mu)[:, None, None] * b2 + mu[:, None, None] * b2.sum(axis=2, keepdims=True))
+        k_hg = m.host["hex_hourglass_stiffness"]
+        diag_e += (k_hg[:, None] * (geo.gamma ** 2).sum(axis=1))[:, :, None]
+        diag = np.zeros((m.node_count, 3))
+        np.add.at(diag, m.mesh.hexes, diag_e)
+        con = m.host["connectors"]
+        axis = m.host["connector_axis"]
+        for (a, b, k, _), ax in zip(con, axis):
+            mask = np.eye(3)[ax] if ax >= 0 else np.ones(3)
+            diag[int(a)] += k * mask
+            if b >= 0:
+                diag[int(b)] += k * mask
+        fn = m.host["face_nodes"]
+        if len(fn):
+            ks = 0.25 * m.host["face_area"][:, None] * m.host["face_spring"].max(axis=1)[:, None]
+            np.add.at(diag, fn, np.repeat(ks, 4, axis=1)[:, :, None] * np.ones(3))
+        inv = np.where(diag > 0, 1.0 / np.maximum(diag, 1e-300), 0.0) * m.host["node_free"]
+        self._diag_inv = wp.array(inv, dtype=wp.vec3, device=m.device)
+        return self._diag_inv
