@@ -118,7 +118,9 @@ def test_fm_laplace_modulus_is_transform_of_relaxation():
         for a, b in ((0.0, 1e-6 * tau), (1e-6 * tau, 1e-2 * tau), (1e-2 * tau, tau), (tau, 60 * tau))
     )
     assert numeric == pytest.approx(float(fm.laplace_modulus(s).real) / s, rel=VOLTERRA_RTOL)
-    # limits of the dynamic modulus: E at high frequency, zero at low; loss modulus positive
+    # limits of the dynamic modulus: E at high frequency, zero at low; loss modulus positive. With
+    # x = (i omega tau)^alpha, |E*|/E = |x/(1+x)|: 1 - O(1/|x|) = 1 - 0.3 % at omega tau = 1e8 and
+    # O(|x|) = 0.3 % at 1e-8 (alpha = 0.32), both inside the 1 % bounds below.
     omega = np.logspace(-8, 8, 17) / tau
     e_dyn = fm.complex_modulus(omega)
     assert np.all(e_dyn.imag > 0) and abs(e_dyn[-1]) == pytest.approx(fm.youngs_modulus, rel=1e-2)
@@ -193,7 +195,8 @@ def test_prony_validation_and_zero_terms():
 
 def test_converted_prony_reproduces_fm_creep():
     t = _creep_times()
-    print("\n  T [C]  tau [s]:" + "".join(f"{tau:>9.0e}" for tau in ve.DEFAULT_PRONY_TAU) + "   E0 [MPa]  max creep err")
+    header = "".join(f"{tau:>9.0e}" for tau in ve.DEFAULT_PRONY_TAU)
+    print(f"\n  T [C]  tau [s]:{header}   E0 [MPa]  max creep err")
     for temperature_C in TEMPERATURES_C:
         fm = ve.ca_mortar_fm(temperature_C)
         ours = ve.ca_mortar_prony(temperature_C)
@@ -351,6 +354,15 @@ def test_ca_mortar_prony_public_api():
     assert isinstance(ours, ve.PronySeries) and 1e6 < ours.youngs_modulus < 1e8  # Pa, not MPa
 
 
+def test_ca_mortar_material_for_the_solver():
+    mat = ve.ca_mortar_material(20.0, "table3")
+    prony = ve.ca_mortar_prony(20.0, "table3")
+    assert (mat.youngs_modulus, mat.prony_g, mat.prony_tau) == (prony.youngs_modulus, prony.g, prony.tau)
+    assert (mat.poisson, mat.density) == (0.45, 1800.0)  # Table 7
+    t = np.logspace(-2, 4, 7)
+    np.testing.assert_allclose([mat.relaxation_modulus(ti) for ti in t], prony.relaxation_modulus(t), rtol=1e-14)
+
+
 # --- CSV and CLI ----------------------------------------------------------------------------------
 
 
@@ -367,8 +379,8 @@ def test_read_creep_csv(tmp_path):
     with pytest.raises(ValueError, match="stress"):
         ve.read_creep_csv(strain)
     bad = tmp_path / "bad.csv"
-    bad.write_text("t [s],J [1/MPa]\n1,0.04\n2,abc\n")
-    with pytest.raises(ValueError, match=r"row 3, column 'J \[1/MPa\]': 'abc'"):
+    bad.write_text("# my test\nt [s],J [1/MPa]\n1,0.04\n2,abc\n")  # row = line number in the file
+    with pytest.raises(ValueError, match=r"row 4, column 'J \[1/MPa\]': 'abc'"):
         ve.read_creep_csv(bad)
     neg = tmp_path / "neg.csv"
     neg.write_text("t,J\n-1,0.04\n")

@@ -82,7 +82,11 @@ def _ml_integral(alpha: float, x: float) -> float:
 
     def integrand(v: float) -> float:
         den = sin_phi * math.cos(v) - cos_phi * math.sin(v)  # sin(phi - v) without cancellation
-        return math.exp(-((x * math.sin(v) / den) ** inv_alpha)) if den > 0.0 else 0.0
+        r = x * math.sin(v) / den if den > 0.0 else math.inf
+        if r <= 0.0:
+            return 1.0
+        log_arg = inv_alpha * math.log(r)
+        return math.exp(-math.exp(log_arg)) if log_arg < 7.0 else 0.0  # exp(-e^7) underflows to 0
 
     v_star = math.atan2(sin_phi, x + cos_phi)
     edges = [0.0] + [f * v_star for f in (0.125, 0.5, 1.0, 2.0, 8.0, 32.0) if f * v_star < phi]
@@ -315,15 +319,16 @@ def fm_to_prony(model: FractionalMaxwell, tau: tuple = DEFAULT_PRONY_TAU) -> Pro
 
     Why this and not a fit to the creep compliance: the problem is linear and convex, so the answer
     is unique and needs no starting guess, and g_i >= 0, sum g < 1 hold by construction. A relative
-    error in G is a relative error of the same size in J (J_hat = 1/(s^2 G_hat)), so the creep
-    curve follows: for the four Table 2 sets the series reproduces J_FM within 0.5 % over 1-3000 s
+    error in G is, in the Laplace domain exactly (J_hat = 1/(s^2 G_hat)) and in time roughly, a
+    relative error of the same size in J, so the creep curve follows: for the four Table 2 sets the series reproduces J_FM within 0.5 % over 1-3000 s
     (tests/test_viscoelastic.py) and G_FM within 0.7 % over 1e-2..1e4 s, which is the range the
     vehicle passage (~1e-2 s) and the static preload see. The window is the tau range because a
     term cannot represent relaxation outside its time constants; sampling wider (1e-4..1e6 s)
-    pushes that misfit into the window (5 % creep error measured).
+    pushes that misfit into the window (up to 6 % creep error measured).
 
-    E0 is fitted, so it is G_FM at a few milliseconds (0.96-0.99 E for the four tables), not the
-    FM's t -> 0 limit E: relaxation faster than min tau cannot be carried by the series anyway.
+    E0 is fitted, so it equals G_FM at about 1 ms (0.96-0.99 E for the four tables), not the FM's
+    t -> 0 limit E: relaxation faster than min tau cannot be carried by the series anyway. (Table 3
+    keeps G0 ~ E instead and puts that fast relaxation into g at 1e-2 s.)
     """
     tau = tuple(float(v) for v in tau)
     lo, hi = math.log10(min(tau)), math.log10(max(tau))
@@ -473,9 +478,10 @@ def read_creep_csv(path, *, stress: float | None = None) -> tuple[np.ndarray, np
     [Pa] (the constant creep stress). Returns (t [s], J [1/Pa]), sorted by time.
     """
     path = Path(path)
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    rows = [r for r in rows if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    with path.open(newline="") as fh:  # (line number, cells); blank and '#' comment lines skipped
+        numbered = [(n, r) for n, r in enumerate(csv.reader(fh), start=1)
+                    if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    rows = [r for _, r in numbered]
     if len(rows) < 2:
         raise ValueError(f"creep CSV {path}: needs a header row and data rows")
     header = [_split_header(h) for h in rows[0]]
@@ -507,13 +513,14 @@ def read_creep_csv(path, *, stress: float | None = None) -> tuple[np.ndarray, np
             v = float(row[i])
         except (IndexError, ValueError):
             cell = row[i] if i < len(row) else ""
-            raise ValueError(f"creep CSV {path}: row {row_no}, column {rows[0][i]!r}: {cell!r} is not a number") from None
+            where = f"creep CSV {path}: row {row_no}, column {rows[0][i]!r}"
+            raise ValueError(f"{where}: {cell!r} is not a number") from None
         if not math.isfinite(v) or (what == "t" and v < 0) or (what == "y" and v <= 0):
             need = ">= 0" if what == "t" else "> 0"
             raise ValueError(f"creep CSV {path}: row {row_no}, column {rows[0][i]!r}: {v} must be finite and {need}")
         return v
 
-    data = [(number(n, r, it, "t"), number(n, r, iy, "y")) for n, r in enumerate(rows[1:], start=2)]
+    data = [(number(n, r, it, "t"), number(n, r, iy, "y")) for n, r in numbered[1:]]
     t, y = np.array(data).T
     order = np.argsort(t, kind="stable")
     return t[order], y[order] * factor
@@ -673,6 +680,24 @@ def ca_mortar_prony(temperature_C: float, source: str = "converted", *, table=No
             raise ValueError(f"temperature_C = {temperature_C}: source='table3' exists only at {nodes} degC")
         return tab.prony[k]
     raise ValueError(f"ca_mortar_prony: source must be 'converted' or 'table3', got {source!r}")
+
+
+CA_MORTAR_POISSON = 0.45
+"""CA mortar Poisson's ratio [-] (Chen et al. 2025, Table 7)."""
+CA_MORTAR_DENSITY = 1800.0
+"""CA mortar density [kg/m^3] (Chen et al. 2025, Table 7)."""
+
+
+def ca_mortar_material(temperature_C: float, source: str = "converted", *, table=None,
+                       poisson: float = CA_MORTAR_POISSON, density: float = CA_MORTAR_DENSITY,
+                       relax: str = "all"):
+    """The CA mortar as a :class:`warptrack.materials.Material` (the FE solver's input) at
+    ``temperature_C`` [degC], from :func:`ca_mortar_prony`; density [kg/m^3], poisson [-]."""
+    from .materials import Material
+
+    prony = ca_mortar_prony(temperature_C, source, table=table)
+    return Material(name=f"ca_mortar_{temperature_C:g}C", density=density, youngs_modulus=prony.youngs_modulus,
+                    poisson=poisson, prony_g=prony.g, prony_tau=prony.tau, relax=relax)
 
 
 def max_relative_creep_error(model, reference, t) -> float:

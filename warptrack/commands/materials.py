@@ -97,8 +97,9 @@ def run_fit_plot(args: argparse.Namespace) -> int:
         dense = np.linspace(0.0, float(np.max(t)), 400)
         to_mpa = ve.MPA  # plot J in 1/MPa as the paper
         ax.plot(t, j * to_mpa, "o", ms=2.5, color="0.4", label=kind)
-        ax.plot(dense, fm_fit.model.creep_compliance(dense) * to_mpa, "-", label=f"FM fit, R$^2$ = {fm_fit.r_squared:.4f}")
-        ax.plot(dense, z_fit.model.creep_compliance(dense) * to_mpa, "--", label=f"Zener fit, R$^2$ = {z_fit.r_squared:.4f}")
+        for fit, style, name in ((fm_fit, "-", "FM"), (z_fit, "--", "Zener")):
+            ax.plot(dense, fit.model.creep_compliance(dense) * to_mpa, style,
+                    label=f"{name} fit, R$^2$ = {fit.r_squared:.4f}")
         ax.set_title(label)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("creep compliance J [1/MPa]")
