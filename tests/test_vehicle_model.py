@@ -113,6 +113,18 @@ def test_static_equilibrium_deflections():
     assert dw == pytest.approx(0.072e-3, abs=0.002e-3)
 
 
+def test_static_equilibrium_on_lowered_rail():
+    """A rail top lowered uniformly by 1 mm moves every heave by −1 mm and leaves the loads
+    (a rigid-body translation is in the null space of K). Round-off tolerance."""
+    s = vehicle_system(PAPER_VEHICLE.replace(form="full"))
+    q0, p0 = static_equilibrium(s)
+    q1, p1 = static_equilibrium(s, rail_z=-1.0e-3)
+    heave = [0, 2, 4, 6, 7, 8, 9]
+    np.testing.assert_allclose(q1[heave] - q0[heave], -1.0e-3, rtol=1e-9)
+    np.testing.assert_allclose(q1[[1, 3, 5]], q0[[1, 3, 5]], atol=1e-12)
+    np.testing.assert_allclose(p1, p0, rtol=1e-10)
+
+
 def _two_dof_frequencies(m1, m2, k1, k2):
     """Hz of m1 on spring k1 over m2 on spring k2 to ground: eigen of
     [[k1, −k1], [−k1, k1 + k2]] with masses [m1, m2], by the quadratic formula."""
@@ -203,9 +215,10 @@ def _fit_harmonic(t, y, omega):
 FRF_RTOL = 0.03
 """Brief's bound for time integration vs the closed-form FRF. Expected error sources, all well
 below it: the Hertz law's cubic term shifts the fundamental by ~(Δδ/δ0)²/16 < 0.2 % for the
-≤ 20 % load swings used; the residual start-up transient after ≥ 1.5 s is e^{−ζω t} < 0.3 % of
-the slowest mode (ζω ≈ 4/s for the sprung mass); central-difference phase error (ωΔt)²/24 and
-the damping lag ωΔt/2 on the damper force are < 1e-3."""
+≤ 20 % load swings used; the start-up transient decays as e^{−ζω t} (ζω ≈ 4/s for the sprung
+mass), < 0.3 % of its initial size after 1.5 s, i.e. up to ~1 % of the small sprung amplitude at
+30 Hz (0.07·a, far above its 6.5 Hz resonance); central-difference phase error (ωΔt)²/24 and the
+damping lag ωΔt/2 on the damper force are < 1e-3."""
 
 
 @pytest.mark.parametrize("wavelength,speed", [(2.0, 20.0), (1.0, 30.0)])

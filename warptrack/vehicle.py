@@ -345,16 +345,21 @@ def _contacts_per_dof(system: VehicleSystem):
     return np.bincount(system.wheel_dof, minlength=system.dof_count)
 
 
-def static_equilibrium(system: VehicleSystem, iterations: int = 8):
-    """Static state on a rigid smooth rail: ``(q [n], contact loads [N] shape [c])``.
+def static_equilibrium(system: VehicleSystem, iterations: int = 8, rail_z=None):
+    """Static state: ``(q [n], contact loads [N] shape [c])``.
 
-    Wheel heaves sit at −G·P^(2/3) (Hertz compression); the body DOFs solve
-    K_ff q_f = f_f − K_fw q_w. Converges in one pass for a statically determinate layout."""
+    Wheel heaves sit at ``rail_z − G·P^(2/3)`` (Hertz compression below the rail top; for a
+    wheelset on two rails, the mean of its contacts); the body DOFs solve
+    K_ff q_f = f_f − K_fw q_w. ``rail_z`` [m], shape [c] or scalar: the rail-top height under
+    each contact (e.g. the track's gravity-preload deflection plus the irregularity there);
+    None: a rigid smooth rail (0). Converges in one pass for a statically determinate layout."""
     n = system.dof_count
     wheels = np.unique(system.wheel_dof)
     free = np.setdiff1d(np.arange(n), wheels)
     per = _contacts_per_dof(system)
     K, f = system.stiffness, system.gravity_force
+    z0 = np.broadcast_to(np.asarray(0.0 if rail_z is None else rail_z, dtype=float),
+                         system.wheel_dof.shape)
     q = np.zeros(n)
     for _ in range(iterations):
         rhs = f[free] - K[np.ix_(free, wheels)] @ q[wheels]
@@ -363,7 +368,7 @@ def static_equilibrium(system: VehicleSystem, iterations: int = 8):
         load = load_dof[np.searchsorted(wheels, system.wheel_dof)] / per[system.wheel_dof]
         if np.any(load <= 0.0):
             raise ValueError("static_equilibrium: a wheel carries no load")
-        q_w_new = -hertz_compression(load, system.hertz_g)
+        q_w_new = z0 - hertz_compression(load, system.hertz_g)
         q_w_new = np.array([q_w_new[system.wheel_dof == d].mean() for d in wheels])
         q[wheels] = q_w_new
     return q, load
