@@ -154,6 +154,47 @@ def advance_time(model: Model, state_in: State, dt, state_out: State):
               outputs=[state_out.time], device=model.device)
 
 
+def element_stable_dt(model: Model) -> float:
+    """2/ω_max over all elements [s]: the exact largest eigenvalue of M_e⁻¹K_e of each distinct
+    element (geometry, material and hourglass stiffness rounded to 6 digits; structured meshes have
+    only a few), with K_e = V BᵀCB + k_hg Σ_α γ_α γ_αᵀ ⊗ I and M_e the element's lumped-mass shares."""
+    geo = model.geometry
+    mats = model.materials
+    mat_of = model.mesh.hex_material
+    lam = np.array([x.lame_lambda for x in mats])[mat_of]
+    mu = np.array([x.shear_modulus for x in mats])[mat_of]
+    rho = np.array([x.density for x in mats])[mat_of]
+    k_hg = model.host["hex_hourglass_stiffness"]
+    scale = geo.volume ** (1.0 / 3.0)
+    feats = np.concatenate(
+        [(geo.b * scale[:, None, None]).reshape(len(scale), -1), (geo.shares / geo.volume[:, None]),
+         geo.gamma.reshape(len(scale), -1), mat_of[:, None], (k_hg / (scale * (lam + 2 * mu)))[:, None]],
+        axis=1,
+    )
+    key = np.round(feats, 6)
+    _, idx, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    omega2 = np.empty(len(idx))
+    for j, e in enumerate(idx):
+        b = geo.b[e]  # [8, 3]
+        B = np.zeros((6, 24))
+        for a in range(8):
+            bx, by, bz = b[a]
+            B[:, 3 * a:3 * a + 3] = [[bx, 0, 0], [0, by, 0], [0, 0, bz], [0, bz, by], [bz, 0, bx], [by, bx, 0]]
+        C = np.zeros((6, 6))
+        C[:3, :3] = lam[e]
+        C[np.arange(3), np.arange(3)] += 2 * mu[e]
+        C[np.arange(3, 6), np.arange(3, 6)] = mu[e]
+        K = geo.volume[e] * B.T @ C @ B
+        G = geo.gamma[e]  # [4, 8]
+        K += k_hg[e] * np.kron(G.T @ G, np.eye(3))
+        minv = 1.0 / np.sqrt(np.repeat(rho[e] * geo.shares[e], 3))
+        omega2[j] = np.linalg.eigvalsh(minv[:, None] * K * minv[None, :]).max()
+    # scale back the elements that share a key but differ in size: ω ∝ 1/size at equal shape
+    inv = inv.ravel()
+    omega = np.sqrt(omega2[inv]) * scale[idx][inv] / scale
+    return float(2.0 / omega.max())
+
+
 class ExplicitSolver:
     """Explicit central-difference solver over a :class:`Model`."""
 
@@ -186,16 +227,16 @@ class ExplicitSolver:
     def stable_dt(self) -> float:
         """Stable time step [s] × safety factor.
 
-        Elements: Δt = (L_e / c_d)(sqrt(1 + ξ²) − ξ) with L_e = V/A_max, c_d the instantaneous
-        dilatational speed and ξ = b1 (linear bulk viscosity), as in ABAQUS/Explicit's element-by-
-        element estimate. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b). Dashpots (connectors
-        and absorbing faces): Δt = 2 m / c_node for the damping each node carries.
+        Elements: Δt = (2/ω_max)(sqrt(1 + ξ²) − ξ), ξ = b1 (linear bulk viscosity), where ω_max is
+        the largest natural frequency of any single element with its own share of the lumped mass
+        (instantaneous moduli, hourglass stiffness included). By Irons' theorem the assembled
+        mesh's highest frequency does not exceed it, so the bound is rigorous; for a free cube at
+        ν = 0.3 it is 0.735 L/c_d (the one-point element's breathing mode), tighter than the 1-D
+        estimate L/c_d. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b). Dashpots (connectors and
+        absorbing faces): Δt = 2 m / c_node for the damping each node carries.
         """
         m = self.model
-        geo = m.geometry
-        cd = np.array([mat.p_wave_speed for mat in m.materials])[m.mesh.hex_material]
-        xi = self.config.bulk_linear
-        dt = float(np.min(geo.length / cd)) * (math.sqrt(1 + xi * xi) - xi)
+        dt = element_stable_dt(m) * (math.sqrt(1 + self.config.bulk_linear ** 2) - self.config.bulk_linear)
         mass = m.host["node_mass"]
         c_node = np.zeros(m.node_count)
         con = m.host["connectors"]
@@ -214,6 +255,9 @@ class ExplicitSolver:
             np.add.at(c_node, fn, c_face[:, None])
         if np.any(c_node > 0):
             dt = min(dt, float(np.min(2.0 * mass[c_node > 0] / c_node[c_node > 0])))
+        for ext in m.extensions.values():
+            if hasattr(ext, "stable_dt"):
+                dt = min(dt, ext.stable_dt(m))
         return self.config.safety_factor * dt
 
     # -- one explicit step -------------------------------------------------------------------
