@@ -1,0 +1,127 @@
+"""Time per explicit step and element-updates per second on structured meshes.
+
+    python benchmarks/bench_step.py [--device cpu|cuda:0] [--sizes 10000 100000 1000000]
+                                    [--materials elastic prony] [--out benchmarks/results/step_<device>.json]
+
+Compile (module load) time and model build time are reported apart from the run time. On CUDA the
+step loop is captured as a graph. Bytes per step are counted for the element kernel's compulsory
+traffic (element arrays read once, node displacement/velocity gathered once per node, forces
+scattered once per node) and compared with the device's measured copy bandwidth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).parent))
+from harness import environment, time_steps, write_json  # noqa: E402
+
+from warptrack.builder import ModelBuilder  # noqa: E402
+from warptrack.materials import Material  # noqa: E402
+from warptrack.model import Control  # noqa: E402
+from warptrack.solver import ExplicitSolver, SolverConfig  # noqa: E402
+
+
+def build(n_elements: int, material: str, device):
+    n = max(1, round(n_elements ** (1 / 3)))
+    nx, ny, nz = 4 * n, n, max(1, n // 4)
+    while nx * ny * nz < 0.9 * n_elements:
+        ny += 1
+    b = ModelBuilder()
+    prony = dict(prony_g=(0.06, 0.04, 0.06, 0.08, 0.11, 0.13, 0.12),
+                 prony_tau=(1e-2, 1e-1, 1, 10, 100, 1e3, 1e4)) if material == "prony" else {}
+    b.add_material(Material(name=material, density=1800.0, youngs_modulus=2.3e7, poisson=0.45, **prony))
+    b.add_block("block", (0, 0, 0), (nx * 0.1, ny * 0.1, nz * 0.1), (nx, ny, nz), 0)
+    b.fix(b.add_node_set("bottom", where=lambda x, y, z: z < 1e-9))
+    return b.finalize(device)
+
+
+def copy_bandwidth(device, nbytes=1 << 28) -> float:
+    """Measured device-to-device copy bandwidth [B/s] (read + write counted)."""
+    a = wp.zeros(nbytes // 4, dtype=float, device=device)
+    b = wp.zeros_like(a)
+    wp.copy(b, a)
+    wp.synchronize_device(device)
+    reps = 10
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        wp.copy(b, a)
+    wp.synchronize_device(device)
+    return 2 * nbytes * reps / (time.perf_counter() - t0)
+
+
+def element_bytes(model) -> int:
+    """Compulsory bytes per element pass: per element 8 node ids, 8 b and 8 γ vectors, volume,
+    length, material, hourglass coefficient, Prony offset; per node u, v read and f written;
+    Prony histories read and written."""
+    M, N = model.hex_count, model.node_count
+    per_hex = 8 * 4 + 8 * 12 + 8 * 16 + 5 * 4
+    per_node = 12 * 2 + 12 * 2  # u, v read; f read-modify-write
+    prony = model.prony_history_count * 24 * 2
+    return M * per_hex + N * per_node + prony
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    p.add_argument("--materials", nargs="+", default=["elastic", "prony"])
+    p.add_argument("--hourglass", default="stiffness")
+    p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    device = wp.get_device(args.device)
+    env = environment(device)
+    bw = copy_bandwidth(device) if device.is_cuda else None
+    rows = []
+    for material in args.materials:
+        for size in args.sizes:
+            t0 = time.perf_counter()
+            model = build(size, material, device)
+            t_build = time.perf_counter() - t0
+            solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass))
+            a, b = model.state(track_energy=False), model.state(track_energy=False)
+            a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
+            dt = solver.stable_dt()
+            control = Control(gravity=(0.0, 0.0, -9.81))
+            t0 = time.perf_counter()
+            solver.step(a, b, control, dt)  # first launch: module load/compile
+            wp.synchronize_device(device)
+            t_compile = time.perf_counter() - t0
+
+            def pair():
+                solver.step(a, b, control, dt)
+                solver.step(b, a, control, dt)
+
+            steps = args.steps or (200 if device.is_cuda else max(4, int(2e7 / model.hex_count)))
+            timing = time_steps(pair, device, steps)
+            ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
+            row = {
+                "material": material, "hourglass": args.hourglass, "elements": model.hex_count,
+                "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
+                **timing, "element_updates_per_s": ups,
+                "finite": bool(np.isfinite(a.node_u.numpy()).all()),
+            }
+            nbytes = element_bytes(model)
+            row["element_bytes_per_step"] = nbytes
+            row["achieved_bandwidth_B_per_s"] = nbytes / (timing["ms_per_step"] * 1e-3)
+            if bw:
+                row["copy_bandwidth_B_per_s"] = bw
+                row["bandwidth_fraction"] = row["achieved_bandwidth_B_per_s"] / bw
+            rows.append(row)
+            print(f"{material:8} {model.hex_count:>9} elements  {timing['ms_per_step']:.4f} ms/step  "
+                  f"{ups:.3g} element-updates/s", flush=True)
+    out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"
+    write_json(out, {"benchmark": "bench_step", **env, "results": rows})
+
+
+if __name__ == "__main__":
+    main()
