@@ -1,0 +1,69 @@
+"""Probe recording on the device: one row of a history buffer per call, no host round trip.
+
+The row index lives in a device counter (``record_count``), so a captured graph of steps and
+records replays correctly; rows past the buffer's end are dropped (the host sizes the buffer).
+"""
+
+import warp as wp
+
+from .hex8 import vec6
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def record_probes(
+    # Model:
+    probe_node: wp.array(dtype=wp.int32),
+    probe_node_dof: wp.array(dtype=wp.int32),
+    probe_hex: wp.array(dtype=wp.int32),
+    probe_hex_component: wp.array(dtype=wp.int32),
+    probe_connector: wp.array(dtype=wp.int32),
+    # State in:
+    time: wp.array(dtype=wp.float64),
+    node_u: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    hex_stress: wp.array(dtype=vec6),
+    connector_force: wp.array(dtype=wp.vec3),
+    extra: wp.array(dtype=wp.float64),
+    record_count: wp.array(dtype=wp.int32),
+    # State out:
+    history: wp.array2d(dtype=wp.float64),
+):
+    """Columns: time, node displacements (dof), node velocities (dof), element stress
+    components, connector forces (z), then the ``extra`` values (vehicle quantities)."""
+    row = record_count[0]
+    if row >= history.shape[0]:
+        return
+    c = int(0)
+    history[row, c] = time[0]
+    c += 1
+    for k in range(probe_node.shape[0]):
+        history[row, c] = wp.float64(node_u[probe_node[k]][probe_node_dof[k]])
+        c += 1
+    for k in range(probe_node.shape[0]):
+        history[row, c] = wp.float64(node_v[probe_node[k]][probe_node_dof[k]])
+        c += 1
+    for k in range(probe_hex.shape[0]):
+        history[row, c] = wp.float64(hex_stress[probe_hex[k]][probe_hex_component[k]])
+        c += 1
+    for k in range(probe_connector.shape[0]):
+        history[row, c] = wp.float64(connector_force[probe_connector[k]][2])
+        c += 1
+    for k in range(extra.shape[0]):
+        history[row, c] = extra[k]
+        c += 1
+
+
+@wp.kernel
+def advance_counter(record_count: wp.array(dtype=wp.int32)):
+    record_count[0] = record_count[0] + 1
+
+
+@wp.kernel
+def check_finite(node_u: wp.array(dtype=wp.vec3), bad_node: wp.array(dtype=wp.int32)):
+    """Store the index of a node with a non-finite displacement (any one) in ``bad_node[0]``."""
+    i = wp.tid()
+    u = node_u[i]
+    if not (wp.isfinite(u[0]) and wp.isfinite(u[1]) and wp.isfinite(u[2])):
+        bad_node[0] = i

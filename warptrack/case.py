@@ -1,0 +1,200 @@
+"""A run case: the scenario's inputs, read from TOML and command-line overrides at the boundary.
+
+The TOML file and ``--set section.key=value`` use unit-suffixed names (``speed_kmh``,
+``fastener_stiffness_kN_per_mm``); :func:`case_from_dict` converts them once to the SI fields of
+:class:`Case`. Unknown keys and out-of-range values raise :class:`CaseError` naming the key and the
+allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+try:  # Python 3.11+
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+
+class CaseError(ValueError):
+    """An invalid case: unknown key or a value outside its allowed range."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Case:
+    """Inputs of one vehicle–track run (SI units).
+
+    Attributes:
+        preset: mesh preset of the track model: "coarse", "paper" or "fine".
+        model_width: "half" (one rail, symmetry plane at the track centre line) or "full".
+        speed: train speed [m/s], in (0, 150].
+        temperature: CA mortar temperature [°C], in [−20, 40] (the creep data's range).
+        fastener_stiffness: vertical stiffness per fastener [N/m], > 0.
+        fastener_damping: damping per fastener [N·s/m], ≥ 0.
+        irregularity_class: US FRA vertical profile class 1–6, or 0 for a smooth rail.
+        seed: random seed of the irregularity sample.
+        slabs: number of slabs of the model, ≥ 3 (odd, so that a middle slab exists).
+        duration: simulated time of the dynamic run [s] (0: until the last wheelset has passed
+            the probe slab by one slab length).
+        hourglass: hourglass control of the solver ("stiffness", "viscous", "enhanced").
+        safety_factor: fraction of the stable time step, in (0, 1].
+        device: Warp device ("cpu", "cuda", "cuda:0").
+        record_every: history sampling interval in steps, ≥ 1.
+        checkpoint_every: checkpoint interval [s] of wall time, ≥ 0 (0: no checkpoints).
+    """
+
+    preset: str = "coarse"
+    model_width: str = "half"
+    speed: float = 300.0 / 3.6
+    temperature: float = 20.0
+    fastener_stiffness: float = 50e6
+    fastener_damping: float = 7.5e4
+    irregularity_class: int = 6
+    seed: int = 1
+    slabs: int = 21
+    duration: float = 0.0
+    hourglass: str = "stiffness"
+    safety_factor: float = 0.9
+    device: str = "cpu"
+    record_every: int = 10
+    checkpoint_every: float = 60.0
+
+    def __post_init__(self):
+        def bad(key, value, allowed):
+            raise CaseError(f"{key} = {value!r} is outside the allowed range {allowed}")
+
+        if self.preset not in ("coarse", "paper", "fine"):
+            bad("track.preset", self.preset, "coarse | paper | fine")
+        if self.model_width not in ("half", "full"):
+            bad("track.model_width", self.model_width, "half | full")
+        if not (0 < self.speed <= 150.0) or not math.isfinite(self.speed):
+            bad("vehicle.speed_kmh", self.speed * 3.6, "(0, 540] km/h")
+        if not (-20.0 <= self.temperature <= 40.0):
+            bad("track.temperature_C", self.temperature, "[-20, 40] degC")
+        if not (self.fastener_stiffness > 0) or not math.isfinite(self.fastener_stiffness):
+            bad("track.fastener_stiffness_kN_per_mm", self.fastener_stiffness / 1e6, "> 0 kN/mm")
+        if not (self.fastener_damping >= 0):
+            bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, ">= 0 kN*s/m")
+        if self.irregularity_class not in range(0, 7):
+            bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
+        if self.slabs < 3 or self.slabs % 2 == 0:
+            bad("track.slabs", self.slabs, "odd integers >= 3")
+        if self.duration < 0:
+            bad("run.duration_s", self.duration, ">= 0 s")
+        if self.hourglass not in ("stiffness", "viscous", "enhanced"):
+            bad("solver.hourglass", self.hourglass, "stiffness | viscous | enhanced")
+        if not (0 < self.safety_factor <= 1):
+            bad("solver.safety_factor", self.safety_factor, "(0, 1]")
+        if self.record_every < 1:
+            bad("run.record_every", self.record_every, ">= 1")
+        if self.checkpoint_every < 0:
+            bad("run.checkpoint_every_s", self.checkpoint_every, ">= 0 s")
+
+    def to_toml_dict(self) -> dict:
+        """The case with boundary (unit-suffixed) names, as written to ``case.toml``."""
+        out: dict[str, dict] = {}
+        for section, key, field_name, to_user, _ in _KEYS:
+            out.setdefault(section, {})[key] = to_user(getattr(self, field_name))
+        return out
+
+
+def _ident(x):
+    return x
+
+
+# (section, key, Case field, SI -> user, user -> SI)
+_KEYS = [
+    ("track", "preset", "preset", _ident, str),
+    ("track", "model_width", "model_width", _ident, str),
+    ("track", "temperature_C", "temperature", _ident, float),
+    ("track", "fastener_stiffness_kN_per_mm", "fastener_stiffness", lambda v: v / 1e6, lambda v: float(v) * 1e6),
+    ("track", "fastener_damping_kN_s_per_m", "fastener_damping", lambda v: v / 1e3, lambda v: float(v) * 1e3),
+    ("track", "slabs", "slabs", _ident, int),
+    ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, lambda v: float(v) / 3.6),
+    ("irregularity", "class", "irregularity_class", _ident, int),
+    ("irregularity", "seed", "seed", _ident, int),
+    ("run", "duration_s", "duration", _ident, float),
+    ("run", "device", "device", _ident, str),
+    ("run", "record_every", "record_every", _ident, int),
+    ("run", "checkpoint_every_s", "checkpoint_every", _ident, float),
+    ("solver", "hourglass", "hourglass", _ident, str),
+    ("solver", "safety_factor", "safety_factor", _ident, float),
+]
+KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS}
+
+
+def _parse_value(text: str):
+    """A --set value: TOML syntax if it parses (numbers, booleans, quoted strings), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
+    """Build a Case from a TOML-like nested dict plus ``{"section.key": value}`` overrides."""
+    flat: dict[str, object] = {}
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise CaseError(f"unknown key '{section}' (top-level entries are sections: track, vehicle, "
+                            f"irregularity, run, solver)")
+        for key, value in table.items():
+            flat[f"{section}.{key}"] = value
+    flat.update(overrides or {})
+    unknown = sorted(set(flat) - KNOWN_KEYS)
+    if unknown:
+        raise CaseError(f"unknown key '{unknown[0]}' (known keys: {', '.join(sorted(KNOWN_KEYS))})")
+    kwargs = {}
+    for section, key, field_name, _, to_si in _KEYS:
+        name = f"{section}.{key}"
+        if name in flat:
+            try:
+                kwargs[field_name] = to_si(flat[name])
+            except (TypeError, ValueError):
+                raise CaseError(f"{name} = {flat[name]!r} is not a valid value") from None
+    return Case(**kwargs)
+
+
+def load_case(path=None, overrides: dict | None = None) -> Case:
+    """Read a case TOML file (or the defaults when ``path`` is None) with overrides."""
+    data = {}
+    if path is not None:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    return case_from_dict(data, overrides)
+
+
+def parse_set_options(items: list[str]) -> dict:
+    """``["vehicle.speed_kmh=250", ...]`` -> {"vehicle.speed_kmh": 250}."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected section.key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _parse_value(v.strip())
+    return out
+
+
+def dump_toml(data: dict) -> str:
+    """Minimal TOML writer for the resolved case (sections of scalars)."""
+    lines = []
+    for section, table in data.items():
+        lines.append(f"[{section}]")
+        for k, v in table.items():
+            if isinstance(v, str):
+                lines.append(f'{k} = "{v}"')
+            elif isinstance(v, bool):
+                lines.append(f"{k} = {'true' if v else 'false'}")
+            else:
+                lines.append(f"{k} = {v!r}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def case_fields() -> list[str]:
+    return [f.name for f in fields(Case)]
+
+
+def as_dict(case: Case) -> dict:
+    return asdict(case)
