@@ -6,12 +6,15 @@ b_I = (1/V)∫∂N_I/∂x dV [1/m], the hourglass vectors γ_αI [-] and the vol
 
     ε = sym Σ_I u_I ⊗ b_I,          f_I^int = V σ b_I + Σ_α Q_α γ_αI,
 
-where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I)
-or Q_α = c_hg q̇_α (viscous form). References: Flanagan & Belytschko, IJNME 17 (1981) 679–706;
+where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
+Q_α = c_hg q̇_α (viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
+K from the element's geometry and material, no coefficient; ``warptrack/hourglass.py``). References: Flanagan & Belytschko, IJNME 17 (1981) 679–706;
 Belytschko, Liu & Moran, *Nonlinear Finite Elements*, §8.4.
 """
 
 import warp as wp
+
+from .hourglass import enhanced_resultants
 
 wp.set_module_options({"enable_backward": False})
 
@@ -77,6 +80,7 @@ def eval_hex8_force(
     hex_length: wp.array(dtype=float),
     hex_material: wp.array(dtype=wp.int32),
     hex_hourglass: wp.array(dtype=float),
+    hex_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
     hex_prony_offset: wp.array(dtype=wp.int32),
     material_lambda: wp.array(dtype=float),
     material_mu: wp.array(dtype=float),
@@ -220,6 +224,9 @@ def eval_hex8_force(
         Q2 = khg * qd2
         Q3 = khg * qd3
         diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
+    elif hourglass_mode == HOURGLASS_ENHANCED:
+        # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
+        Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(hex_hourglass_enhanced, e, q0, q1, q2, q3)
 
     for a in range(8):
         g = hex_gamma[e, a]

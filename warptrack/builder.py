@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .hourglass import enhanced_hourglass
 from .materials import Material
 from .mesh import Mesh, MeshError, face_area_vectors, grid_block, hex_geometry, structured_block
 from .model import Model
@@ -269,6 +270,8 @@ class ModelBuilder:
         vol = geo.volume
         k_hg = hourglass.stiffness_coefficient * (lam + 2 * mu)[mat_of] * bb * vol / 8.0
         c_hg = hourglass.viscous_coefficient * (rho * cd)[mat_of] * vol ** (2.0 / 3.0) / 4.0
+        # assumed-strain ("enhanced") hourglass stiffness blocks and their Jacobi diagonal
+        hg_blocks, hg_diag = enhanced_hourglass(mesh.nodes, mesh.hexes, vol, geo.gamma, lam[mat_of], mu[mat_of])
 
         # Prony tables
         starts, counts, relax, g_all, tau_all = [], [], [], [], []
@@ -306,6 +309,7 @@ class ModelBuilder:
         model.hex_material = arr(mat_of.astype(np.int32), wp.int32)
         model.hex_hourglass_stiffness = arr(k_hg, float)
         model.hex_hourglass_damping = arr(c_hg, float)
+        model.hex_hourglass_enhanced = arr(hg_blocks, wp.mat33)
         model.hex_prony_offset = arr(offset.astype(np.int32), wp.int32)
         model.material_lambda = arr(lam, float)
         model.material_mu = arr(mu, float)
@@ -366,5 +370,6 @@ class ModelBuilder:
             face_impedance=imp,
             face_spring=spr,
             hex_hourglass_stiffness=k_hg,
+            hex_hourglass_enhanced_diagonal=hg_diag,
         )
         return model

@@ -69,7 +69,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
         dim=model.hex_count,
         inputs=[
             model.hex_nodes, model.hex_b, model.hex_gamma, model.hex_volume, model.hex_length,
-            model.hex_material, hourglass_coeff, model.hex_prony_offset,
+            model.hex_material, hourglass_coeff, model.hex_hourglass_enhanced, model.hex_prony_offset,
             model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
             model.material_prony_start, model.material_prony_count, model.material_relax,
             model.prony_g, model.prony_tau,
@@ -404,8 +404,11 @@ class ExplicitSolver:
         b2 = geo.b ** 2  # [M, 8, 3]
         V = geo.volume[:, None, None]
         diag_e = V * ((lam + mu)[:, None, None] * b2 + mu[:, None, None] * b2.sum(axis=2, keepdims=True))
-        k_hg = m.host["hex_hourglass_stiffness"]
-        diag_e += (k_hg[:, None] * (geo.gamma ** 2).sum(axis=1))[:, :, None]
+        if self.config.hourglass == "enhanced":
+            diag_e += m.host["hex_hourglass_enhanced_diagonal"]
+        else:
+            k_hg = m.host["hex_hourglass_stiffness"]
+            diag_e += (k_hg[:, None] * (geo.gamma ** 2).sum(axis=1))[:, :, None]
         diag = np.zeros((m.node_count, 3))
         np.add.at(diag, m.mesh.hexes, diag_e)
         con = m.host["connectors"]

@@ -1,0 +1,36 @@
+"""Assumed-strain ("enhanced") hourglass resultants of the one-point hexahedron (device code).
+
+The per-element stiffness is precomputed on the host (``warptrack/hourglass.py``, which documents
+the formulation: Belytschko & Bindeman 1993, Puso 2000) as seven 3 × 3 blocks K_αβ [N/m] of the
+12 × 12 matrix in the generalized hourglass coordinates q_α = Σ_I γ_αI u_I [m]:
+slots 0..6 = K_00, K_11, K_22, K_01, K_02, K_12, K_33 (K_βα = K_αβᵀ; the ξηζ mode 3 is uncoupled).
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def enhanced_resultants(
+    hex_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
+    e: int,
+    q0: wp.vec3,
+    q1: wp.vec3,
+    q2: wp.vec3,
+    q3: wp.vec3,
+):
+    """Hourglass resultants Q_α = Σ_β K_αβ q_β [N] of element ``e`` and the stored energy ½ q·Q [J]."""
+    k00 = hex_hourglass_enhanced[e, 0]
+    k11 = hex_hourglass_enhanced[e, 1]
+    k22 = hex_hourglass_enhanced[e, 2]
+    k01 = hex_hourglass_enhanced[e, 3]
+    k02 = hex_hourglass_enhanced[e, 4]
+    k12 = hex_hourglass_enhanced[e, 5]
+    k33 = hex_hourglass_enhanced[e, 6]
+    Q0 = k00 * q0 + k01 * q1 + k02 * q2
+    Q1 = wp.transpose(k01) * q0 + k11 * q1 + k12 * q2
+    Q2 = wp.transpose(k02) * q0 + wp.transpose(k12) * q1 + k22 * q2
+    Q3 = k33 * q3
+    energy = 0.5 * (wp.dot(q0, Q0) + wp.dot(q1, Q1) + wp.dot(q2, Q2) + wp.dot(q3, Q3))
+    return Q0, Q1, Q2, Q3, energy
