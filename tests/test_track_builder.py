@@ -1,0 +1,343 @@
+"""The CRTS I track-model builder: geometry, parts, ties, fasteners, supports and probes.
+
+Host checks on the ``coarse`` preset (and the ``paper`` preset's element count); one short explicit
+run on the coarse model. Closed forms are stated next to each check.
+"""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from warptrack.mesh import face_area_vectors, hex_geometry
+from warptrack.track.geometry import TrackGeometry
+from warptrack.track.materials import TABLE7, ca_mortar_material, track_materials
+from warptrack.track.mesh import (PRESETS, MeshCheck, MeshPreset, build_track_mesh, polygon_area_deficit,
+                                  quad_areas)
+from warptrack.track.model import PART_NAMES, TrackOptions, build_track_builder, build_track_model, track_hex_count
+from warptrack.track.probes import ca_mortar_profile, paper_probe, probe_point
+
+#: Volumes are sums of exact hexahedron volumes of flat-faced elements: only rounding remains.
+ROUNDING_RTOL = 1e-9
+#: Coordinates computed by sums of lines and mirroring agree to rounding [m].
+COORD_TOL = 1e-9
+#: Paper's element count 100,440 (C3D8R, section 2.3); the issue asks for ±15 %.
+PAPER_ELEMENTS = 100440
+PAPER_COUNT_RTOL = 0.15
+
+#: Table 3 (20 °C) Prony series, so that these tests do not depend on the CA mortar fit.
+TABLE3_20C = dict(youngs_modulus=23.156e6, g=(6.395e-2, 3.912e-2, 5.758e-2, 8.264e-2, 1.078e-1, 1.314e-1, 1.223e-1),
+                  tau=(1e-2, 1e-1, 1e0, 1e1, 1e2, 1e3, 1e4))
+
+
+def _materials():
+    return track_materials(ca_mortar=ca_mortar_material(**TABLE3_20C))
+
+
+def _build(half=True, preset="coarse", **opts):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the coarse mesh is too coarse by design
+        return build_track_builder(materials=_materials(), preset=preset,
+                                   options=TrackOptions(half_model=half, **opts))
+
+
+@pytest.fixture(scope="module")
+def half():
+    return _build(half=True)
+
+
+@pytest.fixture(scope="module")
+def full():
+    return _build(half=False)
+
+
+def _part_volume(mesh, name):
+    return float(hex_geometry(mesh.nodes, mesh.hexes[mesh.hex_set(name)]).volume.sum())
+
+
+# -- geometry ---------------------------------------------------------------------------------
+def test_geometry_defaults():
+    g = TrackGeometry()
+    # 21 slabs of 4.962 m with 20 gaps of 0.07 m
+    assert math.isclose(g.length, 21 * 4.962 + 20 * 0.07, rel_tol=1e-12)
+    # 8 fasteners at 0.629 m centred on the slab: edge distance (4.962 - 7 * 0.629) / 2 = 0.2795 m
+    assert math.isclose(g.fastener_edge, 0.2795, rel_tol=1e-12)
+    fx = g.fastener_x.ravel()
+    np.testing.assert_allclose(np.diff(fx), 0.629, atol=COORD_TOL)  # uniform pitch across joints too
+    assert math.isclose(g.rail_y, 1.505 / 2)
+
+
+@pytest.mark.parametrize("field,value", [("slab_gap", -0.07), ("boss_radius", 0.35), ("slab_count", 2),
+                                         ("fastener_height", 0.0), ("subgrade_width", 2.0)])
+def test_geometry_validation_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        TrackGeometry(**{field: value})
+
+
+def test_options_and_preset_validation():
+    with pytest.raises(ValueError, match="fastener_vertical_stiffness"):
+        TrackOptions(fastener_vertical_stiffness=0.0)
+    with pytest.raises(ValueError, match="lateral_boundary"):
+        TrackOptions(lateral_boundary="sponge")
+    with pytest.raises(ValueError, match="slab_cells_z"):
+        MeshPreset(slab_cells_z=0)
+    with pytest.raises(ValueError, match="preset"):
+        build_track_mesh(TrackGeometry(), "huge")
+
+
+def test_materials_table7():
+    m = _materials()
+    for name, (rho, E, nu) in TABLE7.items():
+        mat = getattr(m, name)
+        assert (mat.density, mat.youngs_modulus, mat.poisson) == (rho, E, nu)
+    assert m.ca_mortar.prony_g == TABLE3_20C["g"] and m.ca_mortar.poisson == 0.45
+    with pytest.raises(ValueError, match="youngs_modulus, g and tau"):
+        ca_mortar_material(youngs_modulus=1e7)
+
+
+# -- plan mesh --------------------------------------------------------------------------------
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("half_model", [True, False])
+def test_plan_quads_convex(preset, half_model):
+    """Every plan quad is strictly convex and counter-clockwise, so every extruded hexahedron has a
+    positive Jacobian (covers all layers without computing the 3-D geometry)."""
+    tm = build_track_mesh(TrackGeometry(), preset, half=half_model)
+    p = tm.plan_nodes[tm.plan_quads]
+    e = np.roll(p, -1, axis=1) - p
+    cross = e[:, :, 0] * np.roll(e, -1, axis=1)[:, :, 1] - e[:, :, 1] * np.roll(e, -1, axis=1)[:, :, 0]
+    assert np.all(cross > 0)
+    # the plan covers the modelled rectangle exactly once
+    width = TrackGeometry().subgrade_width * (0.5 if half_model else 1.0)
+    assert math.isclose(quad_areas(tm.plan_nodes, tm.plan_quads).sum(), width * TrackGeometry().length,
+                        rel_tol=ROUNDING_RTOL)
+
+
+# -- parts ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("which", ["half", "full"])
+def test_layer_volumes(which, request):
+    """Volumes of each layer against closed forms.
+
+    slab, CA mortar: (n L W − 2(n−1) A_notch) t, A_notch = R² acos(d/R) − d sqrt(R² − d²), d = g/2,
+    plus the notch polygons' known shortfall (TrackMesh.notch_deficit); base: W_b t_b L; subgrade
+    layers: W_s t L; lug bosses: (n−1) A_polygon h with A_polygon = π r² (1 − deficit); rail:
+    A L per rail. Half model: half of each (one rail)."""
+    b, info = request.getfixturevalue(which)
+    g, mesh, tm = info.geometry, b.mesh, info.track_mesh
+    f = 0.5 if which == "half" else 1.0
+    L = g.length
+    plan_slab = f * g.slab_plan_area + tm.notch_deficit
+    expected = {
+        "slab": plan_slab * g.slab_thickness,
+        "ca_mortar": plan_slab * g.ca_thickness,
+        "base": f * g.base_width * g.base_thickness * L,
+        "subgrade_surface": f * g.subgrade_width * g.surface_thickness * L,
+        "subgrade_bottom": f * g.subgrade_width * g.bottom_thickness * L,
+        "subgrade_body": f * g.subgrade_width * g.body_thickness * L,
+        "lug_boss": f * (g.slab_count - 1) * math.pi * g.boss_radius**2 * (1 - tm.boss_area_deficit) * g.boss_height,
+        "rail": len(info.rails) * g.rail_area * L,
+    }
+    for name, v in expected.items():
+        assert math.isclose(_part_volume(mesh, name), v, rel_tol=ROUNDING_RTOL), name
+    # the notch polygons' shortfall is small against the slab: below 1e-3 of its volume
+    assert tm.notch_deficit / plan_slab < 1e-3
+
+
+@pytest.mark.parametrize("preset,stated", [("coarse", 0.034), ("paper", 0.021), ("fine", 0.010)])
+def test_lug_boss_area(preset, stated):
+    """Plan area of one lug boss against π r²: an inscribed polygon with equal steps Δθ falls
+    short by 1 − sin Δθ/Δθ (the stated tolerance per preset, mesh.py's docstring)."""
+    g = TrackGeometry()
+    tm = build_track_mesh(g, preset, half=False)
+    boss = tm.plan_tags == 4
+    area = quad_areas(tm.plan_nodes, tm.plan_quads[boss]).sum() / (g.slab_count - 1)
+    exact = math.pi * g.boss_radius**2
+    dtheta = np.diff(tm.boss_angles)
+    np.testing.assert_allclose(dtheta, dtheta[0], rtol=1e-12)
+    deficit = 1 - math.sin(dtheta[0]) / dtheta[0]
+    assert math.isclose(area, exact * (1 - deficit), rel_tol=ROUNDING_RTOL)
+    assert math.isclose(deficit, polygon_area_deficit(tm.boss_angles), rel_tol=1e-9)
+    assert abs(area - exact) / exact <= stated
+
+
+def test_layers_tied(half):
+    """No two distinct nodes coincide, and touching layers share their interface nodes."""
+    b, info = half
+    mesh, g = b.mesh, info.geometry
+    key = np.round(mesh.nodes / 1e-6).astype(np.int64)
+    assert len(np.unique(key, axis=0)) == mesh.node_count
+    s = {n: set(mesh.node_set(n).tolist()) for n in PART_NAMES}
+    z = mesh.nodes[:, 2]
+
+    def at(zv):
+        return set(np.flatnonzero(np.abs(z - zv) < COORD_TOL).tolist())
+
+    assert s["slab"] & s["ca_mortar"] == s["slab"] & at(g.z_ca_top) != set()
+    assert s["ca_mortar"] & s["base"] == s["ca_mortar"] & at(g.z_base_top) != set()
+    assert s["base"] & s["subgrade_surface"] == s["base"] & at(0.0) != set()
+    assert s["subgrade_surface"] & s["subgrade_bottom"] != set()
+    assert s["subgrade_bottom"] & s["subgrade_body"] != set()
+    assert s["lug_boss"] & s["base"] == s["lug_boss"] & at(g.z_base_top) != set()
+    # the boss stands free in its notch (the resin ring is a gap); the rail touches nothing
+    assert not s["lug_boss"] & (s["slab"] | s["ca_mortar"])
+    others = set().union(*(s[n] for n in PART_NAMES if n != "rail"))
+    assert not s["rail"] & others
+
+
+def test_soft_ring_ties_boss_and_slab():
+    b, info = _build(half=True, ring="soft")
+    s = {n: set(b.mesh.node_set(n).tolist()) for n in ("lug_boss", "resin_ring", "slab")}
+    assert s["resin_ring"] & s["lug_boss"] and s["resin_ring"] & s["slab"]
+
+
+# -- fasteners, supports, boundaries ------------------------------------------------------------
+@pytest.mark.parametrize("which,rails", [("half", 1), ("full", 2)])
+def test_fasteners(which, rails, request):
+    """8 pairs per slab × 21 slabs = 168 fasteners per rail, each on the rail foot right above a
+    slab-top node, with stiffnesses summing to the fastener's."""
+    b, info = request.getfixturevalue(which)
+    g, mesh = info.geometry, b.mesh
+    assert info.fastener_count == 168 * rails
+    assert b.connector_count == info.fastener_count * 3 * 3  # 3 node pairs × 3 axes
+    for r in range(rails):
+        np.testing.assert_allclose(np.sort(info.fastener_x[info.fastener_rail == r]), g.fastener_x.ravel(),
+                                   atol=COORD_TOL)
+    rn, sn = mesh.nodes[info.fastener_rail_nodes], mesh.nodes[info.fastener_slab_nodes]
+    np.testing.assert_allclose(rn[..., :2], sn[..., :2], atol=COORD_TOL)
+    np.testing.assert_allclose(rn[..., 2], g.z_rail_bottom, atol=COORD_TOL)
+    np.testing.assert_allclose(sn[..., 2], g.z_slab_top, atol=COORD_TOL)
+    assert np.isin(info.fastener_rail_nodes, mesh.node_set("rail")).all()
+    assert np.isin(info.fastener_slab_nodes, mesh.node_set("slab")).all()
+    k = np.array([c[3] for c in b._connectors])  # host list of (a, b, axis, k, c)
+    c = np.array([c[4] for c in b._connectors])
+    kz = k[info.fastener_connectors[:, :, 2]].sum(axis=1)
+    cz = c[info.fastener_connectors[:, :, 2]].sum(axis=1)
+    np.testing.assert_allclose(kz, 5.0e7, rtol=1e-12)
+    np.testing.assert_allclose(cz, 7.5e4, rtol=1e-12)
+
+
+def test_rail_contact_line(half):
+    b, info = half
+    g = info.geometry
+    (rl,) = info.rails
+    p = b.mesh.nodes[rl.nodes]
+    assert np.all(np.diff(rl.x) > 0) and rl.x[0] == 0.0 and math.isclose(rl.x[-1], g.length)
+    np.testing.assert_allclose(p[:, 1], g.rail_y, atol=COORD_TOL)
+    np.testing.assert_allclose(p[:, 2], g.z_rail_top, atol=COORD_TOL)
+    assert np.isin(np.round(g.fastener_x.ravel(), 9), np.round(rl.x, 9)).all()
+
+
+def test_supports_and_boundaries(half, full):
+    b, info = half
+    model = b.finalize("cpu")
+    free = model.host["node_free"]
+    mesh, g = b.mesh, info.geometry
+    y0 = np.flatnonzero(np.abs(mesh.nodes[:, 1]) < COORD_TOL)
+    assert set(info.symmetry_nodes.tolist()) == set(y0.tolist()) and np.all(free[y0, 1] == 0)
+    assert np.all(free[info.end_nodes, 0] == 0) and np.all(free[info.rail_end_nodes, 0] == 0)
+    ends = np.abs(mesh.nodes[:, 0] - g.length) < COORD_TOL
+    assert np.isin(np.flatnonzero(ends), np.concatenate([info.end_nodes, info.rail_end_nodes,
+                                                         mesh.node_set("slab"), mesh.node_set("ca_mortar")])).all()
+    assert len(info.rail_end_nodes) == 2 * 20  # 20 nodes per rail section (foot 10, web 4, head 6)
+    # bottom and one lateral side absorbing: their areas are W/2 × L and depth × L
+    area = model.host["face_area"]  # float64 host copy
+    normal = face_area_vectors(mesh.nodes, model.host["face_nodes"]) / area[:, None]
+    assert math.isclose(area[np.abs(normal[:, 2]) > 0.5].sum(), 0.5 * g.subgrade_width * g.length, rel_tol=ROUNDING_RTOL)
+    assert math.isclose(area[np.abs(normal[:, 1]) > 0.5].sum(), -g.z_bottom * g.length, rel_tol=ROUNDING_RTOL)
+    # full model: no symmetry plane, two rails, two absorbing sides
+    bf, infof = full
+    assert infof.symmetry_nodes.size == 0 and len(infof.rails) == 2
+    assert infof.absorbing_face_count > info.absorbing_face_count
+
+
+# -- probes -----------------------------------------------------------------------------------
+def test_paper_probe(half):
+    """The 4th fastener of the 11th slab: x = x0(11) + 0.2795 + 3 × 0.629 on the rail centre."""
+    b, info = half
+    g, mesh = info.geometry, b.mesh
+    pp = paper_probe(mesh, info)
+    x = 10 * (4.962 + 0.07) + 0.2795 + 3 * 0.629
+    assert math.isclose(pp.x, x, abs_tol=COORD_TOL) and pp.y == g.rail_y
+    expect = {"rail_top_node": g.z_rail_top, "rail_foot_node": g.z_rail_bottom, "slab_top_node": g.z_slab_top,
+              "ca_top_node": g.z_ca_top, "ca_bottom_node": g.z_base_top, "base_top_node": g.z_base_top}
+    for k, z in expect.items():
+        np.testing.assert_allclose(mesh.nodes[getattr(pp, k)], (x, g.rail_y, z), atol=COORD_TOL, err_msg=k)
+    assert pp.ca_element in pp.ca_elements and np.isin(pp.ca_elements, mesh.hex_set("ca_mortar")).all()
+    assert len(pp.ca_elements) == 4  # the node line under the fastener is interior to the CA layer
+    assert pp.ca_top_node in mesh.hexes[pp.ca_element] and pp.ca_bottom_node in mesh.hexes[pp.ca_element]
+    assert pp.slab_top_node in info.fastener_slab_nodes[pp.fastener_index]
+    assert pp.rail_foot_node in info.fastener_rail_nodes[pp.fastener_index]
+    assert (info.fastener_slab[pp.fastener_index], info.fastener_position[pp.fastener_index]) == (10, 3)
+
+
+def test_ca_mortar_profile(half):
+    b, info = half
+    g, mesh = info.geometry, b.mesh
+    prof = ca_mortar_profile(mesh, info)
+    xc = 10 * g.slab_pitch + g.slab_length / 2
+    # coarse: no node line at the slab centre (one cell per fastener interval); fasteners 5-8, end
+    assert prof.labels == ["fastener 5", "fastener 6", "fastener 7", "fastener 8", "end"]
+    np.testing.assert_allclose(prof.distance_from_centre, [0.3145, 0.9435, 1.5725, 2.2015, 2.481], atol=COORD_TOL)
+    np.testing.assert_allclose(mesh.nodes[prof.top_nodes][:, 0] - xc, prof.distance_from_centre, atol=COORD_TOL)
+    np.testing.assert_allclose(mesh.nodes[prof.bottom_nodes][:, 2], g.z_base_top, atol=COORD_TOL)
+    assert np.isin(prof.elements, mesh.hex_set("ca_mortar")).all()
+    # the element at the slab end lies inside the slab (not in the gap)
+    cx = mesh.nodes[mesh.hexes[prof.elements[-1]]][:, 0]
+    assert cx.max() <= g.slab_x1[10] + COORD_TOL
+
+
+def test_probe_point(half):
+    b, info = half
+    mesh, g = b.mesh, info.geometry
+    p = (50.1, 0.9, 0.5 * (g.z_base_top + g.z_ca_top))
+    pr = probe_point(mesh, p, "ca_mortar")
+    X = mesh.nodes[mesh.hexes[pr.element]]
+    assert np.all(X.min(axis=0) <= p) and np.all(p <= X.max(axis=0))
+    assert pr.element in mesh.hex_set("ca_mortar") and pr.node in mesh.node_set("ca_mortar")
+    d = np.linalg.norm(mesh.nodes[mesh.node_set("ca_mortar")] - p, axis=1).min()
+    assert math.isclose(pr.node_distance, d)
+    assert probe_point(mesh, (50.1, 0.9, 5.0), "ca_mortar").element == -1  # above the model
+
+
+# -- mesh size and presets ----------------------------------------------------------------------
+def test_paper_preset_count():
+    n = track_hex_count(preset="paper", options=TrackOptions(half_model=False))
+    assert abs(n - PAPER_ELEMENTS) / PAPER_ELEMENTS <= PAPER_COUNT_RTOL
+    assert track_hex_count(preset="coarse") < track_hex_count(preset="paper") < track_hex_count(preset="fine")
+
+
+def test_size_check_warns_when_too_coarse():
+    coarse_rail = MeshPreset(rail_cells_per_fastener=1, track_cells_per_fastener=1, subgrade_dy=2.5,
+                             slab_dy=0.6, bottom_cells_z=1, body_cells_z=1)
+    geom = TrackGeometry(slab_count=3)
+    with pytest.warns(UserWarning, match="rail: element length"):
+        build_track_builder(geom, _materials(), coarse_rail)
+    # with a low enough frequency and long enough wavelength the same mesh passes silently
+    relaxed = TrackOptions(mesh_check=MeshCheck(frequency_max=5.0, rail_wavelength=6.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _, info = build_track_builder(geom, _materials(), coarse_rail, relaxed)
+    assert info.mesh_findings == []
+
+
+# -- a short explicit run ---------------------------------------------------------------------
+def test_short_explicit_run(device):
+    """Two central-difference steps under gravity on a 3-slab coarse model stay finite and move
+    the rail down (from rest every free node first accelerates with g)."""
+    from warptrack.model import Control
+    from warptrack.solver import ExplicitSolver
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        model, info = build_track_model(TrackGeometry(slab_count=3), _materials(), "coarse", device)
+    solver = ExplicitSolver(model)
+    dt = solver.stable_dt()
+    assert 0 < dt < 1e-4
+    s0, s1 = model.state(), model.state()
+    ctl = Control(gravity=(0.0, 0.0, -9.81))
+    for _ in range(2):
+        solver.step(s0, s1, ctl, dt)
+        s0, s1 = s1, s0
+    u = s0.node_u.numpy()
+    assert np.all(np.isfinite(u))
+    assert u[info.rails[0].nodes, 2].mean() < 0

@@ -1,0 +1,349 @@
+"""Build the CRTS I track model: parts, ties, fasteners, supports and boundaries -> Model + TrackInfo.
+
+Supports and boundaries:
+
+* **Rail**: a separate hexahedral part ``fastener_height`` above the slab, carried only by the
+  fastener connectors (no continuum contact with the slab). Its two ends have the longitudinal
+  DOF fixed.
+* **Fasteners**: one spring–dashpot set per rail seat, between rail-foot bottom nodes and the
+  slab-top nodes right below them (same x, y). By default a fastener is spread over three node
+  pairs across the foot (rail centre and ± half the foot width) with weights 1/4, 1/2, 1/4 (the
+  trapezoidal rule over the foot), which also gives the rail a roll support; ``fastener_spread=0``
+  uses a single pair. Each pair has three connectors (x, y, z) with the fastener's longitudinal,
+  lateral and vertical stiffness and damping times the pair's weight.
+* **Layers** (slab, CA mortar, base, subgrade layers, lug boss on the base) are tied by shared
+  nodes. The lug boss is not connected to the slab (the resin ring is a void) unless
+  ``ring="soft"``.
+* **Ends** x = 0 and x = L of the base, the subgrade and the lug bosses: x displacement fixed
+  (symmetric constraint).
+* **Bottom**: absorbing (Lysmer–Kuhlemeyer dashpots) with, by default, the springs of the
+  viscous-spring artificial boundary, K = α G / d (α_N = 1.33, α_T = 0.67, d the distance from
+  the rail top to the boundary; typical values of that boundary), which hold the gravity preload
+  that dashpots alone would let drift (NOTES.md).
+* **Lateral sides** of the subgrade: ``"absorbing"`` (as the bottom), ``"roller"`` (y fixed),
+  ``"fixed"`` or ``"free"``.
+* **Half model**: y >= 0 with the symmetry plane y = 0 (y displacement fixed), one rail.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..builder import HourglassSettings, ModelBuilder
+from .geometry import TrackGeometry
+from .materials import TrackMaterials, track_materials
+from .mesh import MeshCheck, MeshPreset, TrackMesh, build_track_mesh, check_element_size, get_preset
+
+LATERAL_MODES = ("absorbing", "roller", "fixed", "free")
+
+#: Part names of the track model (element and node sets of these names exist in the mesh).
+PART_NAMES = ("rail", "slab", "ca_mortar", "lug_boss", "base", "subgrade_surface", "subgrade_bottom",
+              "subgrade_body")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackOptions:
+    """Modelling options of the track model.
+
+    Attributes:
+        half_model: True: y >= 0 with a symmetry plane at y = 0 and one rail; False: full width.
+        ring: resin ring around the lug boss: ``"gap"`` (void) or ``"soft"`` (resin layer).
+        fastener_vertical_stiffness: per fastener (one rail seat) [N/m] (5e7 = 50 kN/mm, Table 6).
+        fastener_vertical_damping: per fastener [N·s/m] (7.5e4, Zhai; NOTES.md).
+        fastener_lateral_stiffness, fastener_longitudinal_stiffness: per fastener [N/m]
+            (3e7 and 2e7, typical; not in the paper).
+        fastener_lateral_damping, fastener_longitudinal_damping: per fastener [N·s/m] (7.5e4, typical).
+        fastener_spread: lateral offset of the outer node pairs from the rail centre [m];
+            None: half the foot width; 0: a single node pair per fastener.
+        lateral_boundary: subgrade sides: "absorbing", "roller", "fixed" or "free".
+        absorbing_springs: add the viscous-spring boundary's springs to the absorbing faces.
+        spring_alpha_normal, spring_alpha_tangential: α_N, α_T of K = α G / d [-].
+        spring_distance: d [m]; None: from the rail top to the bottom of the model.
+        mesh_check: the element-size check (warns when too coarse).
+        hourglass: hourglass settings passed to ``finalize``.
+        merge_tolerance: nodes closer than this are merged (tied) [m].
+    """
+
+    half_model: bool = True
+    ring: str = "gap"
+    fastener_vertical_stiffness: float = 5.0e7
+    fastener_vertical_damping: float = 7.5e4
+    fastener_lateral_stiffness: float = 3.0e7
+    fastener_lateral_damping: float = 7.5e4
+    fastener_longitudinal_stiffness: float = 2.0e7
+    fastener_longitudinal_damping: float = 7.5e4
+    fastener_spread: float | None = None
+    lateral_boundary: str = "absorbing"
+    absorbing_springs: bool = True
+    spring_alpha_normal: float = 1.33
+    spring_alpha_tangential: float = 0.67
+    spring_distance: float | None = None
+    mesh_check: MeshCheck = field(default_factory=MeshCheck)
+    hourglass: HourglassSettings | None = None
+    merge_tolerance: float = 1e-6
+
+    def __post_init__(self):
+        if self.fastener_vertical_stiffness <= 0 or not math.isfinite(self.fastener_vertical_stiffness):
+            raise ValueError(f"TrackOptions.fastener_vertical_stiffness = {self.fastener_vertical_stiffness} "
+                             "is outside (0, inf) N/m")
+        for n in ("fastener_vertical_damping", "fastener_lateral_stiffness", "fastener_lateral_damping",
+                  "fastener_longitudinal_stiffness", "fastener_longitudinal_damping",
+                  "spring_alpha_normal", "spring_alpha_tangential"):
+            v = getattr(self, n)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"TrackOptions.{n} = {v} is outside [0, inf)")
+        if self.lateral_boundary not in LATERAL_MODES:
+            raise ValueError(f"TrackOptions.lateral_boundary = {self.lateral_boundary!r} is not one of {LATERAL_MODES}")
+        if self.ring not in ("gap", "soft"):
+            raise ValueError(f"TrackOptions.ring = {self.ring!r} is not one of ('gap', 'soft')")
+        if self.spring_distance is not None and not self.spring_distance > 0:
+            raise ValueError(f"TrackOptions.spring_distance = {self.spring_distance} is outside (0, inf) m")
+        if not (0 < self.merge_tolerance < 1e-3):
+            raise ValueError(f"TrackOptions.merge_tolerance = {self.merge_tolerance} is outside (0, 1e-3) m")
+
+
+@dataclass
+class RailLine:
+    """The rail-top centreline of one rail (the wheel's contact line).
+
+    Attributes:
+        y: rail centre [m]; z: rail top [m]; x: sorted node x [m], shape [n]; nodes: their ids [n].
+    """
+
+    y: float
+    z: float
+    x: np.ndarray
+    nodes: np.ndarray
+
+
+@dataclass
+class TrackInfo:
+    """What the solver, the vehicle coupling and the probes need to know about the track model.
+
+    Attributes:
+        geometry, preset, options: as built.
+        node_sets, hex_sets: part name -> node / element ids (the parts of :data:`PART_NAMES`, plus
+            ``resin_ring`` with ``ring="soft"``).
+        rails: one :class:`RailLine` per rail (half model: the rail at y > 0; full: y < 0, y > 0).
+        fastener_x [m], fastener_rail (index into ``rails``), fastener_slab (0-based),
+        fastener_position (0-based on its slab): shape [F], F = rails × slabs × fasteners per slab,
+            sorted by rail, then x.
+        fastener_rail_nodes, fastener_slab_nodes: node pairs, shape [F, P].
+        fastener_weights: share of each pair, shape [P], sums to 1.
+        fastener_connectors: connector ids, shape [F, P, 3] (x, y, z components).
+        boss_area_deficit: relative area deficit of the lug-boss polygon against π r² [-].
+        end_nodes, rail_end_nodes, symmetry_nodes: nodes with fixed DOFs.
+        absorbing_face_count: faces on the absorbing boundary.
+        mesh_findings: the element-size check's findings (also warned).
+    """
+
+    geometry: TrackGeometry
+    preset: MeshPreset
+    options: TrackOptions
+    node_sets: dict
+    hex_sets: dict
+    rails: list
+    fastener_x: np.ndarray
+    fastener_rail: np.ndarray
+    fastener_slab: np.ndarray
+    fastener_position: np.ndarray
+    fastener_rail_nodes: np.ndarray
+    fastener_slab_nodes: np.ndarray
+    fastener_weights: np.ndarray
+    fastener_connectors: np.ndarray
+    boss_area_deficit: float
+    end_nodes: np.ndarray
+    rail_end_nodes: np.ndarray
+    symmetry_nodes: np.ndarray
+    absorbing_face_count: int
+    mesh_findings: list
+    track_mesh: TrackMesh | None = None
+
+    @property
+    def fastener_count(self) -> int:
+        return int(self.fastener_x.shape[0])
+
+
+class NodeLocator:
+    """Nodes at given points (exact to a tolerance) on a fixed node array [m] (N, 3)."""
+
+    def __init__(self, nodes: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.nodes = nodes
+        self.tree = cKDTree(nodes)
+
+    def at(self, points, tol: float = 1e-5) -> np.ndarray:
+        """Ids of the nodes at ``points`` [m] (n, 3); a clear error for a point with no node."""
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        d, i = self.tree.query(pts)
+        if np.any(d > tol):
+            k = int(np.argmax(d))
+            raise ValueError(f"no node at {pts[k].tolist()} (nearest {d[k]:.3g} m away)")
+        return i.astype(np.int64)
+
+
+def _resolve(geometry, materials, preset, options):
+    geometry = geometry or TrackGeometry()
+    options = options or TrackOptions()
+    preset = get_preset(preset)
+    if materials is None:
+        materials = track_materials()
+    if not isinstance(materials, TrackMaterials):
+        raise TypeError("materials must be a warptrack.track.materials.TrackMaterials")
+    return geometry, materials, preset, options
+
+
+def track_hex_count(geometry: TrackGeometry | None = None, preset="paper", options: TrackOptions | None = None) -> int:
+    """Number of hexahedra of a track model, from the host mesh only (no merge, no upload)."""
+    geometry = geometry or TrackGeometry()
+    options = options or TrackOptions()
+    tm = build_track_mesh(geometry, preset, half=options.half_model, fastener_spread=options.fastener_spread,
+                          ring=options.ring)
+    return tm.hex_count
+
+
+def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackMaterials | None = None,
+                        preset="coarse", options: TrackOptions | None = None):
+    """The :class:`~warptrack.builder.ModelBuilder` of the track model, ready to ``finalize``
+    (more connectors, loads or point masses may still be added). Returns (builder, TrackInfo)."""
+    geometry, materials, preset, options = _resolve(geometry, materials, preset, options)
+    g = geometry
+    tm = build_track_mesh(g, preset, half=options.half_model, fastener_spread=options.fastener_spread,
+                          ring=options.ring)
+    b = ModelBuilder(merge_tolerance=options.merge_tolerance)
+    mats = materials.by_part()
+    mid = {}
+
+    def material(name):
+        key = "resin" if name == "resin_ring" else name
+        if key not in mid:
+            mid[key] = b.add_material(mats[key])
+        return mid[key]
+
+    for name, nodes, hexes in tm.parts:
+        b.add_hexes(name, nodes, hexes, material(name))
+    for _, boxes in tm.rail_blocks:
+        for xs, ys, zs in boxes:
+            b.add_grid_block("rail", xs, ys, zs, material("rail"))
+    mesh = b.mesh
+    loc = NodeLocator(mesh.nodes)
+    tol = 10 * options.merge_tolerance
+
+    # rails: contact lines
+    rails = []
+    rail_nodes = mesh.node_set("rail")
+    for y, _ in tm.rail_blocks:
+        p = mesh.nodes[rail_nodes]
+        on = rail_nodes[(np.abs(p[:, 1] - y) < tol) & (np.abs(p[:, 2] - g.z_rail_top) < tol)]
+        order = np.argsort(mesh.nodes[on, 0])
+        rails.append(RailLine(y=float(y), z=g.z_rail_top, x=mesh.nodes[on[order], 0].copy(), nodes=on[order]))
+
+    # fasteners
+    s = g.rail_foot_width / 2 if options.fastener_spread is None else float(options.fastener_spread)
+    offsets, weights = (np.array([-s, 0.0, s]), np.array([0.25, 0.5, 0.25])) if s > 0 else (np.zeros(1), np.ones(1))
+    k_axes = (options.fastener_longitudinal_stiffness, options.fastener_lateral_stiffness,
+              options.fastener_vertical_stiffness)
+    c_axes = (options.fastener_longitudinal_damping, options.fastener_lateral_damping,
+              options.fastener_vertical_damping)
+    fx = g.fastener_x
+    nf = fx.size
+    f_x, f_rail, f_slab, f_pos, f_rn, f_sn, f_con = [], [], [], [], [], [], []
+    for ri, rl in enumerate(rails):
+        xx = fx.ravel()
+        pts_y = rl.y + offsets
+        P = len(offsets)
+        rail_pts = np.stack([np.repeat(xx, P), np.tile(pts_y, nf), np.full(nf * P, g.z_rail_bottom)], axis=1)
+        slab_pts = rail_pts.copy()
+        slab_pts[:, 2] = g.z_slab_top
+        rn = loc.at(rail_pts).reshape(nf, P)
+        sn = loc.at(slab_pts).reshape(nf, P)
+        con = np.zeros((nf, P, 3), dtype=np.int64)
+        for f in range(nf):
+            for p in range(P):
+                for ax in range(3):
+                    con[f, p, ax] = b.add_connector(int(rn[f, p]), int(sn[f, p]), stiffness=k_axes[ax] * weights[p],
+                                                    damping=c_axes[ax] * weights[p], axis=ax)
+        f_x.append(xx)
+        f_rail.append(np.full(nf, ri))
+        f_slab.append(np.repeat(np.arange(g.slab_count), g.fasteners_per_slab))
+        f_pos.append(np.tile(np.arange(g.fasteners_per_slab), g.slab_count))
+        f_rn.append(rn)
+        f_sn.append(sn)
+        f_con.append(con)
+
+    # supports
+    x, y, z = mesh.nodes.T
+    at_end = (np.abs(x) < tol) | (np.abs(x - g.length) < tol)
+    bed = np.zeros(mesh.node_count, dtype=bool)
+    for name in ("base", "subgrade_surface", "subgrade_bottom", "subgrade_body", "lug_boss"):
+        bed[mesh.node_set(name)] = True
+    end_nodes = np.flatnonzero(at_end & bed)
+    b.fix(end_nodes, dofs=(0,))
+    is_rail = np.zeros(mesh.node_count, dtype=bool)
+    is_rail[rail_nodes] = True
+    rail_end_nodes = np.flatnonzero(at_end & is_rail)
+    b.fix(rail_end_nodes, dofs=(0,))
+    symmetry_nodes = b.add_symmetry_plane(1, 0.0) if options.half_model else np.zeros(0, dtype=np.int64)
+
+    # absorbing boundaries
+    d = options.spring_distance or (g.z_rail_top - g.z_bottom)
+    faces = 0
+
+    def absorbing(axis, value):
+        fl, owner = mesh.faces_on_plane(axis, value, tol)
+        n = 0
+        for m in np.unique(mesh.hex_material[owner]):
+            sel = mesh.hex_material[owner] == m
+            G = b.materials[m].shear_modulus if options.absorbing_springs else 0.0
+            n += b.add_absorbing_faces(fl[sel], owner[sel], options.spring_alpha_normal * G / d,
+                                       options.spring_alpha_tangential * G / d)
+        return n
+
+    faces += absorbing(2, g.z_bottom)
+    sides = [g.subgrade_width / 2] if options.half_model else [-g.subgrade_width / 2, g.subgrade_width / 2]
+    for ys in sides:
+        if options.lateral_boundary == "absorbing":
+            faces += absorbing(1, ys)
+        elif options.lateral_boundary == "roller":
+            b.fix(np.flatnonzero(np.abs(y - ys) < tol), dofs=(1,))
+        elif options.lateral_boundary == "fixed":
+            b.fix(np.flatnonzero(np.abs(y - ys) < tol), dofs=(0, 1, 2))
+
+    parts = [n for n, _, _ in tm.parts] + ["rail"]
+    findings = check_element_size(mesh, {n: mats["resin" if n == "resin_ring" else n] for n in parts},
+                                  options.mesh_check)
+    info = TrackInfo(
+        geometry=g, preset=preset, options=options,
+        node_sets={n: mesh.node_set(n) for n in parts}, hex_sets={n: mesh.hex_set(n) for n in parts},
+        rails=rails,
+        fastener_x=np.concatenate(f_x), fastener_rail=np.concatenate(f_rail),
+        fastener_slab=np.concatenate(f_slab), fastener_position=np.concatenate(f_pos),
+        fastener_rail_nodes=np.concatenate(f_rn), fastener_slab_nodes=np.concatenate(f_sn),
+        fastener_weights=weights, fastener_connectors=np.concatenate(f_con),
+        boss_area_deficit=tm.boss_area_deficit, end_nodes=end_nodes, rail_end_nodes=rail_end_nodes,
+        symmetry_nodes=symmetry_nodes, absorbing_face_count=faces, mesh_findings=findings, track_mesh=tm,
+    )
+    return b, info
+
+
+def build_track_model(geometry: TrackGeometry | None = None, materials: TrackMaterials | None = None,
+                      preset="coarse", device="cpu", options: TrackOptions | None = None):
+    """Build and upload the CRTS I track model.
+
+    Args:
+        geometry: dimensions (default :class:`TrackGeometry`()).
+        materials: Table 7 + CA mortar (default :func:`track_materials` at 20 °C).
+        preset: ``"coarse"``, ``"paper"``, ``"fine"`` or a :class:`MeshPreset`.
+        device: Warp device.
+        options: :class:`TrackOptions`.
+
+    Returns:
+        (Model, TrackInfo).
+    """
+    b, info = build_track_builder(geometry, materials, preset, options)
+    model = b.finalize(device, hourglass=info.options.hourglass)
+    return model, info
