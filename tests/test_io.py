@@ -462,3 +462,41 @@ def test_cli_exports(cpu_run, tmp_path, capsys):
     assert cli.main(["export-usd", str(tmp_path / "missing")]) == 2
     assert cli.main(["export-vtk", str(run), "--every", "0"]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_recording_inside_cuda_graph():
+    """The recorder's slot counter lives on the device: a captured graph of steps + record writes
+    the next slot on every replay, with no host work in between."""
+    import warp as wp
+
+    if not wp.is_cuda_available():
+        pytest.skip("needs CUDA")
+    device = "cuda:0"
+    model = _model(device)
+    solver = ExplicitSolver(model)
+    s0, s1 = model.state(record_stress=True), model.state(record_stress=True)
+    x = model.mesh.nodes
+    s0.node_v.assign(np.stack([0.01 * x[:, 2], 0 * x[:, 0], -0.05 * (x[:, 2] + 0.2)], axis=1).astype(np.float32))
+    control = Control()
+    dt = solver.stable_dt()
+    replays = 4
+    rec = SnapshotRecorder(model, every=2, capacity=replays + 1, record_stress=True)
+    rec.record(s0)
+    solver.step(s0, s1, control, dt)  # load every module before the capture
+    wp.synchronize_device(device)
+    s0.assign(model.state(record_stress=True))
+    s0.node_v.assign(np.stack([0.01 * x[:, 2], 0 * x[:, 0], -0.05 * (x[:, 2] + 0.2)], axis=1).astype(np.float32))
+    with wp.ScopedCapture(device=device) as capture:
+        solver.step(s0, s1, control, dt)
+        solver.step(s1, s0, control, dt)
+        rec.record(s0)
+    direct = []
+    for _ in range(replays):
+        wp.capture_launch(capture.graph)
+        direct.append((s0.time.numpy()[0], s0.node_u.numpy(), s0.hex_stress.numpy()))
+    snaps = rec.to_numpy()
+    assert snaps.count == replays + 1 and rec.launch_count == 2  # host launched twice, device wrote 5
+    np.testing.assert_array_equal(snaps.time[1:], [d[0] for d in direct])  # bit copies
+    np.testing.assert_array_equal(snaps.node_u[1:], np.stack([d[1] for d in direct]))
+    np.testing.assert_array_equal(snaps.hex_stress[1:], np.stack([d[2] for d in direct]))
+    np.testing.assert_allclose(snaps.time[1:], 2 * dt * np.arange(1, replays + 1), rtol=1e-12)  # float64 sums

@@ -46,7 +46,10 @@ _ASCII_FORMAT = {"Float32": "%.9g", "Float64": "%.17g"}
 def _data_array(name: str, values: np.ndarray, encoding: str, components: int = 1, component_names=None) -> str:
     values = np.ascontiguousarray(values)
     vtk_type = _VTK_TYPES[values.dtype]
-    attrs = f'type="{vtk_type}" Name={quoteattr(name)} NumberOfComponents="{components}"'
+    tuples = values.size // components if components else 0
+    # NumberOfTuples is required by VTK's reader for FieldData arrays (and harmless elsewhere)
+    attrs = (f'type="{vtk_type}" Name={quoteattr(name)} NumberOfComponents="{components}" '
+             f'NumberOfTuples="{tuples}"')
     if component_names:
         attrs += "".join(f' ComponentName{i}="{c}"' for i, c in enumerate(component_names))
     flat = values.ravel()
