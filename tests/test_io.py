@@ -245,6 +245,12 @@ def test_usd_every_and_no_stress(cpu_run, tmp_path):
     assert len(m.GetPointsAttr().GetTimeSamples()) == len(range(0, snaps.count, 2))
     assert not UsdGeom.PrimvarsAPI(m).HasPrimvar("stress_zz")
     assert not stage.GetPrimAtPath("/warptrack/parts/base").IsValid()
+    # writing again to a path whose stage is still open in this process replaces its content
+    usd.write_usd(path, model.mesh, no_stress, every=1, parts=["base"])
+    again = Usd.Stage.Open(str(path))
+    assert again.GetPrimAtPath("/warptrack/parts/base").IsValid()
+    assert not again.GetPrimAtPath("/warptrack/parts/ca_layer").IsValid()
+    assert len(UsdGeom.Mesh(again.GetPrimAtPath("/warptrack/parts/base")).GetPointsAttr().GetTimeSamples()) == snaps.count
 
 
 # -- VTK ------------------------------------------------------------------------------------------
@@ -499,4 +505,7 @@ def test_recording_inside_cuda_graph():
     np.testing.assert_array_equal(snaps.time[1:], [d[0] for d in direct])  # bit copies
     np.testing.assert_array_equal(snaps.node_u[1:], np.stack([d[1] for d in direct]))
     np.testing.assert_array_equal(snaps.hex_stress[1:], np.stack([d[2] for d in direct]))
-    np.testing.assert_allclose(snaps.time[1:], 2 * dt * np.arange(1, replays + 1), rtol=1e-12)  # float64 sums
+    # the step kernel takes dt as float32; the float64 clock sums 2k such increments exactly enough
+    # for rtol 1e-12 (k ≤ 8 additions of float64 round-off each)
+    dt32 = float(np.float32(dt))
+    np.testing.assert_allclose(snaps.time[1:], 2 * dt32 * np.arange(1, replays + 1), rtol=1e-12)

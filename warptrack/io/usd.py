@@ -129,9 +129,14 @@ def write_usd(
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        path.unlink()
-    stage = Usd.Stage.CreateNew(str(path))
+    layer = Sdf.Layer.Find(str(path))  # still open in this process (a stage of an earlier export)
+    if layer is not None:
+        layer.Clear()
+        stage = Usd.Stage.Open(layer)
+    else:
+        if path.exists():
+            path.unlink()
+        stage = Usd.Stage.CreateNew(str(path))
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetTimeCodesPerSecond(float(time_codes_per_second))
