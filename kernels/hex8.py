@@ -8,8 +8,10 @@ b_I = (1/V)∫∂N_I/∂x dV [1/m], the hourglass vectors γ_αI [-] and the vol
 
 where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
 Q_α = c_hg q̇_α (viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
-K from the element's geometry and material, no coefficient; ``warptrack/hourglass.py``). References: Flanagan & Belytschko, IJNME 17 (1981) 679–706;
-Belytschko, Liu & Moran, *Nonlinear Finite Elements*, §8.4.
+K from the element's geometry and material, no coefficient; ``warptrack/hourglass.py``).
+References: Flanagan & Belytschko, IJNME 17 (1981) 679–706; Belytschko, Liu & Moran, *Nonlinear
+Finite Elements*, §8.4; Belytschko & Bindeman, CMAME 105 (1993) 225–260; Puso, IJNME 49 (2000)
+1029–1064.
 """
 
 import warp as wp

@@ -29,8 +29,9 @@ def enhanced_resultants(
     k12 = hex_hourglass_enhanced[e, 5]
     k33 = hex_hourglass_enhanced[e, 6]
     Q0 = k00 * q0 + k01 * q1 + k02 * q2
-    Q1 = wp.transpose(k01) * q0 + k11 * q1 + k12 * q2
-    Q2 = wp.transpose(k02) * q0 + wp.transpose(k12) * q1 + k22 * q2
+    # K_βα q = q Kαβ (row vector times matrix): no transposes formed
+    Q1 = q0 * k01 + k11 * q1 + k12 * q2
+    Q2 = q0 * k02 + q1 * k12 + k22 * q2
     Q3 = k33 * q3
     energy = 0.5 * (wp.dot(q0, Q0) + wp.dot(q1, Q1) + wp.dot(q2, Q2) + wp.dot(q3, Q3))
     return Q0, Q1, Q2, Q3, energy

@@ -186,6 +186,32 @@ def test_stable_step_unchanged():
     assert dt_crit > 0.99 * dt_crit0
 
 
+ENERGY_RTOL = 1e-3
+"""Energy balance of an undamped (bar bulk viscosity, which is accounted) central-difference run:
+the scheme conserves a shadow energy within O((ωΔt)²) of the true one, ≪ 1e-3 for the excited
+bending modes (measured 2e-5); an unreported hourglass energy (≈ 25 % here) would be 250× larger."""
+
+
+def test_energy_balance_free_vibration(device):
+    """Released from the static shape, the stored energy ½ P δ moves between kinetic, strain and
+    hourglass energy; the balance holds to ENERGY_RTOL and the hourglass share is substantial."""
+    d, u, _ = vh.cantilever_deflection(device, (20, 2, 2))
+    model, _ = vh._cantilever_model(device, (20, 2, 2), 0.0, 0, STEEL, load=False)
+    solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
+    dt = solver.stable_dt()
+    a, b = model.state(), model.state()
+    a.node_u.assign(u.astype(np.float32))
+    shares = []
+    for n in range(600):
+        solver.step(a, b, Control(), dt)
+        a, b = b, a
+        if n % 150 == 0:
+            e = solver.energies(a)
+            np.testing.assert_allclose(e["balance"], 0.5 * vh.TIP_LOAD * d, rtol=ENERGY_RTOL)
+            shares.append(e["hourglass"] / (e["strain"] + e["hourglass"]))
+    assert shares[0] > 0.1
+
+
 # -- issue-3 verification cases ------------------------------------------------------------------
 
 def _check(result):

@@ -47,6 +47,19 @@ K_33 (the ξηζ block). Kernel cost per element and step: 10 three-by-three mat
 
 Small strain and fixed geometry: K is computed once in ``ModelBuilder.finalize``. With Prony
 viscoelasticity K uses the instantaneous moduli (like the stiffness form's k_hg).
+
+Correspondence with ABAQUS (C3D8R). ABAQUS/Explicit's default hourglass control for C3D8R is "relax
+stiffness": a Flanagan–Belytschko-type stiffness form scaled from the shear modulus with a fixed
+coefficient, the stiffness built up over time (an integral viscoelastic form). Its counterpart here
+is ``SolverConfig(hourglass="stiffness")`` (elastic, coefficient ``HourglassSettings``), not this
+mode. ABAQUS's ``*SECTION CONTROLS, HOURGLASS=ENHANCED`` is its assumed-strain (enhanced assumed
+strain) physical stabilisation: that is what ``hourglass="enhanced"`` implements. Checked in the
+ABAQUS Analysis User's Manual, "Section controls" (v6.5–2016 text): Abaqus/Standard's default is
+"total stiffness" and the enhanced formulation "provides improved coarse mesh accuracy with
+slightly higher computational cost"; the "relax stiffness" default of Abaqus/Explicit is from the
+same manual's hourglass-control section, which the search tool's corpus did not return verbatim,
+so that statement rests on the manual's description as known to us, not on a retrieved page.
+(Altair OptiStruct likewise defaults its CHEXA to a "Puso enhanced assumed strain stiffness form".)
 """
 
 from __future__ import annotations
