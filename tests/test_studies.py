@@ -264,3 +264,66 @@ def test_cli_study_list_and_show(capsys):
     assert "16 cases" in out and "Figure 15" in out
     assert cli.main(["sweep", "nope", "--out", "x"]) == 2
     assert "no shipped study" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------------
+# Real runs (warptrack.runner.run_case, coarse preset, a few steps, CPU)
+
+REAL_DURATION_S = 0.002
+"""[s] Simulated time of each real case: a few dozen explicit steps of the coarse model, enough to
+move the wheels onto the track and give non-zero maxima, short enough for the CPU test budget."""
+
+TABLE_RTOL = 0.0
+"""[-] Serial and Dask tables must be identical: the same case runs the same Warp CPU kernels on the
+same inputs, and a CPU launch executes its threads one after another in a fixed order (atomics
+included), so the results are bit-identical in any process; the CSV holds floats as repr."""
+
+REAL_STUDY_TOML = """
+name = "tiny-real"
+description = "two CA mortar temperatures, coarse preset, a few steps"
+trends = ["temperature"]
+
+[base]
+vehicle.speed_kmh = 300.0
+
+[[axes]]
+"track.temperature_C" = [-20.0, 40.0]
+
+[[figures]]
+kind = "maxima"
+x = "track.temperature_C"
+quantities = ["slab_displacement_mm", "ca_mortar_stress_kPa"]
+"""
+
+
+def _real_args(study: Path, out: Path) -> list[str]:
+    return ["sweep", str(study), "--out", str(out), "--preset", "coarse", "--device", "cpu",
+            "--set", f"run.duration_s={REAL_DURATION_S}", "--no-progress"]
+
+
+def test_tiny_study_serial_equals_dask(tmp_path):
+    """The real runner through the CLI, serially and on a LocalCluster of 2 worker processes
+    started here: both complete and give the same table (TABLE_RTOL)."""
+    from warptrack import runner
+
+    if not hasattr(runner, "run_case"):
+        pytest.skip("warptrack.runner.run_case is not written yet")
+    distributed = pytest.importorskip("distributed")
+    study = tmp_path / "tiny.toml"
+    study.write_text(REAL_STUDY_TOML)
+    assert cli.main(_real_args(study, tmp_path / "serial")) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        assert cli.main(_real_args(study, tmp_path / "dask") + ["--scheduler", cluster.scheduler_address]) == 0
+    serial, dask = _table(tmp_path / "serial" / "results.csv"), _table(tmp_path / "dask" / "results.csv")
+    assert [r["status"] for r in serial] == [r["status"] for r in dask] == ["completed"] * 2
+    assert [r["case_id"] for r in serial] == [r["case_id"] for r in dask]
+    for a, b in zip(serial, dask):
+        for q in MAXIMA_KEYS:
+            assert a[q] != "" and math.isfinite(float(a[q]))
+            np.testing.assert_allclose(float(b[q]), float(a[q]), rtol=TABLE_RTOL, atol=0.0, err_msg=q)
+    summary = json.loads((tmp_path / "dask" / "sweep_summary.json").read_text())
+    assert summary["executor"].startswith("dask") and len(summary["ran_now"]) == 2
+    # every case folder holds the runner's files
+    for r in serial:
+        assert {"summary.json", "histories.npz", "case.toml"} <= {p.name for p in (tmp_path / "dask" / "cases" / r["case_id"]).iterdir()}

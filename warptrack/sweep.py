@@ -88,10 +88,10 @@ def _default_runner():
     return run_case
 
 
-def run_one(case, case_dir: str, runner=None, return_files: bool = False) -> dict:
+def run_one(case, case_dir: str, runner=None, return_files: bool = False, progress: bool = False) -> dict:
     """Run one case into ``case_dir`` (in whichever process this is called); never raises for a
     failing case. Returns {case_id, status, error, wall_s, host, files} (files: name -> bytes when
-    ``return_files``)."""
+    ``return_files``). ``progress`` is passed to the runner (its per-step bar)."""
     case_dir = Path(case_dir)
     runner = runner or _default_runner()
     prior = read_summary(case_dir)
@@ -100,7 +100,7 @@ def run_one(case, case_dir: str, runner=None, return_files: bool = False) -> dic
     t0 = time.perf_counter()
     with _RUN_LOCK:
         try:
-            summary = runner(case, case_dir, overwrite=not resume, resume=resume, progress=False) or {}
+            summary = runner(case, case_dir, overwrite=not resume, resume=resume, progress=progress) or {}
             status = summary.get("status", "completed")
             error = summary.get("error")
             if status != "completed" and not error:
@@ -133,10 +133,10 @@ def _store_returned_files(case_dir: Path, files: dict) -> None:
             tmp.replace(f)
 
 
-def _serial(todo, cases_dir, runner, report):
+def _serial(todo, cases_dir, runner, report, progress):
     for sc in todo:
         try:
-            res = run_one(sc.case, str(cases_dir / sc.case_id), runner)
+            res = run_one(sc.case, str(cases_dir / sc.case_id), runner, progress=progress)
         except KeyboardInterrupt:
             res = {"status": "interrupted", "error": "interrupted by the user (Ctrl-C)"}
         report(sc, res)
@@ -144,12 +144,41 @@ def _serial(todo, cases_dir, runner, report):
             raise KeyboardInterrupt
 
 
+def _init_worker(counter, gpu_ids) -> None:
+    """Pool initializer: number the worker and, when the cases run on "cuda" and several GPUs are
+    visible, give it one of them (round robin) before Warp initialises CUDA in this process."""
+    import os
+
+    with counter.get_lock():
+        index = counter.value
+        counter.value += 1
+    os.environ["WARPTRACK_WORKER_INDEX"] = str(index)
+    if gpu_ids:
+        os.environ["CUDA_VISIBLE_DEVICES"] = gpu_ids[index % len(gpu_ids)]
+
+
+def _visible_gpus(todo) -> list[str]:
+    """GPU ids to spread over worker processes: only for cases on an unindexed "cuda" device."""
+    import os
+
+    if not todo or todo[0].case.device != "cuda":
+        return []
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if visible is not None:
+        return [g.strip() for g in visible.split(",") if g.strip()]
+    import warp as wp
+
+    return [str(i) for i in range(wp.get_cuda_device_count())]
+
+
 def _local_pool(todo, cases_dir, runner, report, workers):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no forked Warp/CUDA state
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    gpus = _visible_gpus(todo)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(ctx.Value("i", 0), gpus if len(gpus) > 1 else []))
     futures = {}
     try:
         futures = {pool.submit(run_one, sc.case, str(cases_dir / sc.case_id), runner): sc for sc in todo}
@@ -218,11 +247,12 @@ def run_sweep(study: Study, out_dir, *, overrides: dict | None = None, workers: 
         out_dir: output folder (created).
         overrides: ``{"section.key": value}`` applied to every case over the study's base (not to a
             swept key).
-        workers: local worker processes (1: one case after another in this process).
+        workers: local worker processes (1: one case after another in this process). With cases
+            on device "cuda" and several visible GPUs, the workers take them round robin.
         scheduler: a Dask scheduler address (or a ``dask.distributed.Client``); overrides ``workers``.
         runner: the run function (default :func:`warptrack.runner.run_case`); for worker processes
             and clusters it must be picklable (a module-level function).
-        progress: show a progress bar across cases (tqdm).
+        progress: show a progress bar across cases (tqdm); serially, also the runner's own bar.
         report_only: run nothing; rewrite the report from the case folders.
     Returns:
         The :class:`SweepResult`. A Ctrl-C stops the sweep after writing the report and sets
@@ -272,7 +302,7 @@ def run_sweep(study: Study, out_dir, *, overrides: dict | None = None, workers: 
             elif workers > 1:
                 _local_pool(todo, cases_dir, runner, report, workers)
             else:
-                _serial(todo, cases_dir, runner, report)
+                _serial(todo, cases_dir, runner, report, progress)
     except KeyboardInterrupt:
         interrupted = True
     finally:
