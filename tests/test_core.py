@@ -79,7 +79,8 @@ def test_symmetry_plane_and_unknown_set():
 
 def test_step_is_graph_capturable(device):
     """On CUDA, a loop of steps captured into a graph gives the same state as direct launches
-    (float32, same kernels in the same order: identical up to atomics' summation order, 1e-5)."""
+    (same kernels in the same order: identical up to the float32 atomics' summation order, which
+    varies run to run on a GPU; 1e-5 of the largest displacement bounds that rounding)."""
     if not device.startswith("cuda"):
         pytest.skip("CUDA graph capture needs a CUDA device")
     model, _, tip = V.cantilever((20, 2, 2), device)
@@ -98,7 +99,8 @@ def test_step_is_graph_capturable(device):
     for _ in range(50):
         solver.step(c, d, Control(), dt)
         solver.step(d, c, Control(), dt)
-    np.testing.assert_allclose(a.node_u.numpy(), c.node_u.numpy(), rtol=1e-5, atol=1e-12)
+    ua, uc = a.node_u.numpy(), c.node_u.numpy()
+    np.testing.assert_allclose(ua, uc, rtol=0, atol=1e-5 * np.abs(uc).max())
 
 
 def test_cpu_and_cuda_agree():

@@ -189,10 +189,10 @@ def case_cantilever_static(device) -> list[CaseResult]:
         errors.append(_rel(w, CANTILEVER_REFERENCE))
         out.append(_result(f"cantilever static {label} (FB stiffness)", w, CANTILEVER_REFERENCE, tol, "m",
                            f"CG iterations {info['iterations']}"))
-    shrinking = errors[1] > errors[2] > errors[3]
-    out.append(_result("cantilever static: error shrinks 20x2x2 > 40x4x4 > 80x8x8", errors[3], 0.0,
-                       CANTILEVER_FINE_TOL, "-", f"errors {[round(e, 4) for e in errors[1:]]}",
-                       error=errors[3], passed=shrinking and errors[3] <= CANTILEVER_FINE_TOL))
+    shrinking = errors[0] > errors[1] > errors[2]
+    out.append(_result("cantilever static: error shrinks 20x2x2 > 40x4x4 > 80x8x8", errors[2], 0.0,
+                       CANTILEVER_FINE_TOL, "-", f"errors {[round(e, 4) for e in errors]}",
+                       error=errors[2], passed=shrinking and errors[2] <= CANTILEVER_FINE_TOL))
     model, solver, tip = cantilever((20, 2, 2), device, hourglass="none")
     w, info, _ = static_tip_deflection(model, solver, tip)
     bad = (not np.isfinite(w)) or _rel(w, CANTILEVER_REFERENCE) > 1.0 or info["residual"] > 10 * info["tolerance"]
