@@ -228,6 +228,10 @@ def test_report_table_plots_and_trends(tmp_path):
     assert math.isclose(checks["ca_mortar_stress_kPa"]["paper_percent"], 100 * (41.199 - 54.878) / 54.878)
     text = (tmp_path / "trends.md").read_text()
     assert "| ca_mortar_compression_mm |" in text and "Direction reproduced in 4 of 4" in text
+    assert all(c["paper_condition"] for c in checks.values())  # 300 km/h, the paper's speed
+    slower = run_sweep(study, tmp_path / "250", overrides={"vehicle.speed_kmh": 250.0}, runner=fake_run_case,
+                       progress=False)
+    assert not any(c["paper_condition"] for c in trend_checks(study, slower.report["rows"]))
 
 
 def test_position_study_profile_and_plan(tmp_path):

@@ -377,7 +377,8 @@ def _as_float(v):
 
 
 def results_rows(study: Study, cases: list[StudyCase], cases_dir: Path) -> list[dict]:
-    """One row per case: case_id, the swept values, status, every maximum (None if absent), error."""
+    """One row per case: case_id, the swept values, status, every maximum (None if absent), error
+    (and ``_case_values``, every case key in user units, for the trend conditions)."""
     rows = []
     for sc in cases:
         summary = read_summary(Path(cases_dir) / sc.case_id) or {}
@@ -385,6 +386,7 @@ def results_rows(study: Study, cases: list[StudyCase], cases_dir: Path) -> list[
         for q in MAXIMA_KEYS:
             row[q] = _as_float(summary.get(q)) if row["status"] == "completed" else None
         row["error"] = summary.get("error") or ""
+        row["_case_values"] = _flatten(sc.case.to_toml_dict())  # every key, user units (not in the CSV)
         rows.append(row)
     return rows
 
@@ -642,7 +644,8 @@ def trend_checks(study: Study, rows: list[dict]) -> list[dict]:
             group = dict(zip(others, gvals))
             lo = next((r for r in grp if _close(r[key], t["from"]) and r["status"] == "completed"), None)
             hi = next((r for r in grp if _close(r[key], t["to"]) and r["status"] == "completed"), None)
-            condition = all(_close(group.get(k, study.base.get(k)), v) for k, v in at.items())
+            case_values = grp[0]["_case_values"] if grp and "_case_values" in grp[0] else study.base
+            condition = all(_close(group.get(k, case_values.get(k)), v) for k, v in at.items())
             for ch in t["changes"]:
                 q = ch["quantity"]
                 a, b = (lo or {}).get(q), (hi or {}).get(q)
