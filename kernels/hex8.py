@@ -76,14 +76,15 @@ def prony_factor(x: float) -> float:
 def eval_hex8_force(
     # Model:
     hex_nodes: wp.array2d(dtype=wp.int32),
-    hex_b: wp.array2d(dtype=wp.vec3),
-    hex_gamma: wp.array2d(dtype=wp.vec4),
-    hex_volume: wp.array(dtype=float),
-    hex_length: wp.array(dtype=float),
-    hex_material: wp.array(dtype=wp.int32),
-    hex_hourglass: wp.array(dtype=float),
-    hex_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
+    hex_class: wp.array(dtype=wp.int32),
     hex_prony_offset: wp.array(dtype=wp.int32),
+    class_b: wp.array2d(dtype=wp.vec3),
+    class_gamma: wp.array2d(dtype=wp.vec4),
+    class_volume: wp.array(dtype=float),
+    class_length: wp.array(dtype=float),
+    class_material: wp.array(dtype=wp.int32),
+    class_hourglass: wp.array(dtype=float),
+    class_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
     material_lambda: wp.array(dtype=float),
     material_mu: wp.array(dtype=float),
     material_density: wp.array(dtype=float),
@@ -122,10 +123,11 @@ def eval_hex8_force(
     ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
     """
     e = wp.tid()
-    mat = hex_material[e]
+    c = hex_class[e]  # elements of identical geometry and material share one class
+    mat = class_material[c]
     lam = material_lambda[mat]
     mu = material_mu[mat]
-    vol = hex_volume[e]
+    vol = class_volume[c]
 
     grad_u = wp.mat33(0.0)
     grad_v = wp.mat33(0.0)
@@ -141,8 +143,8 @@ def eval_hex8_force(
         n = hex_nodes[e, a]
         u = node_u[n]
         v = node_v[n]
-        b = hex_b[e, a]
-        g = hex_gamma[e, a]
+        b = class_b[c, a]
+        g = class_gamma[c, a]
         grad_u += wp.outer(u, b)
         grad_v += wp.outer(v, b)
         q0 += g[0] * u
@@ -198,7 +200,7 @@ def eval_hex8_force(
     if dynamic != 0:
         rho = material_density[mat]
         cd = material_wave_speed[mat]
-        le = hex_length[e]
+        le = class_length[c]
         evol = wp.trace(rate)
         pbv = bulk_linear * rho * cd * le * evol
         if evol < 0.0:
@@ -213,7 +215,7 @@ def eval_hex8_force(
     Q3 = wp.vec3(0.0)
     energy_hg = float(0.0)
     diss_hg = float(0.0)
-    khg = hex_hourglass[e]
+    khg = class_hourglass[c]
     if hourglass_mode == HOURGLASS_STIFFNESS:
         Q0 = khg * q0
         Q1 = khg * q1
@@ -228,11 +230,11 @@ def eval_hex8_force(
         diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
     elif hourglass_mode == HOURGLASS_ENHANCED:
         # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
-        Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(hex_hourglass_enhanced, e, q0, q1, q2, q3)
+        Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
 
     for a in range(8):
-        g = hex_gamma[e, a]
-        f = vol * (sigma * hex_b[e, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
+        g = class_gamma[c, a]
+        f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
         wp.atomic_sub(node_f, hex_nodes[e, a], f)
 
     if hex_energy_out.shape[0] > 0:

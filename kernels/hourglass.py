@@ -13,21 +13,21 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.func
 def enhanced_resultants(
-    hex_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
-    e: int,
+    class_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
+    c: int,
     q0: wp.vec3,
     q1: wp.vec3,
     q2: wp.vec3,
     q3: wp.vec3,
 ):
-    """Hourglass resultants Q_α = Σ_β K_αβ q_β [N] of element ``e`` and the stored energy ½ q·Q [J]."""
-    k00 = hex_hourglass_enhanced[e, 0]
-    k11 = hex_hourglass_enhanced[e, 1]
-    k22 = hex_hourglass_enhanced[e, 2]
-    k01 = hex_hourglass_enhanced[e, 3]
-    k02 = hex_hourglass_enhanced[e, 4]
-    k12 = hex_hourglass_enhanced[e, 5]
-    k33 = hex_hourglass_enhanced[e, 6]
+    """Hourglass resultants Q_α = Σ_β K_αβ q_β [N] of element class ``c`` and the stored energy ½ q·Q [J]."""
+    k00 = class_hourglass_enhanced[c, 0]
+    k11 = class_hourglass_enhanced[c, 1]
+    k22 = class_hourglass_enhanced[c, 2]
+    k01 = class_hourglass_enhanced[c, 3]
+    k02 = class_hourglass_enhanced[c, 4]
+    k12 = class_hourglass_enhanced[c, 5]
+    k33 = class_hourglass_enhanced[c, 6]
     Q0 = k00 * q0 + k01 * q1 + k02 * q2
     # K_βα q = q Kαβ (row vector times matrix): no transposes formed
     Q1 = q0 * k01 + k11 * q1 + k12 * q2

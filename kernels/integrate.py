@@ -24,26 +24,34 @@ def integrate_nodes(
     node_u: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     node_work_in: wp.array(dtype=wp.vec3d),
-    node_f: wp.array(dtype=wp.vec3),
-    node_f_ext: wp.array(dtype=wp.vec3),
+    time_in: wp.array(dtype=wp.float64),
     # Control / step scalars:
     gravity: wp.vec3,
     mass_damping: float,
     dt: float,
+    # Scratch (consumed: read, then cleared for the next step's accumulation):
+    node_f: wp.array(dtype=wp.vec3),
+    node_f_ext: wp.array(dtype=wp.vec3),
     # State out:
     node_u_out: wp.array(dtype=wp.vec3),
     node_v_out: wp.array(dtype=wp.vec3),
     node_work_out: wp.array(dtype=wp.vec3d),
+    time_out: wp.array(dtype=wp.float64),
 ):
     """Advance one node. ``node_work`` holds (external work, mass-damping dissipation) accumulated
-    over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} + v_{n+1/2})/2 [J]."""
+    over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} + v_{n+1/2})/2 [J].
+    The force buffers are zeroed after use (saves two memsets per step); thread 0 advances time."""
     i = wp.tid()
+    if i == 0:
+        time_out[0] = time_in[0] + wp.float64(dt)
     m = node_mass[i]
     free = node_free[i]
     v = node_v[i]
     f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
     f_damp = -mass_damping * m * v
     a = (node_f[i] + f_ext + f_damp) / m
+    node_f[i] = wp.vec3(0.0)
+    node_f_ext[i] = wp.vec3(0.0)
     v_new = wp.cw_mul(v + dt * a, free)
     node_v_out[i] = v_new
     node_u_out[i] = node_u[i] + dt * v_new

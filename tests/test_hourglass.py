@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import warp as wp
 import pytest
 import scipy.linalg as sl
 
@@ -128,8 +129,9 @@ def _kernel_forces(model, u):
     solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced", bulk_linear=0.0, bulk_quadratic=0.0))
     s0, s1 = model.state(), model.state()
     s0.node_u.assign(u.astype(np.float32))
-    solver.step(s0, s1, Control(), 1e-9)
-    return solver.node_f.numpy().astype(np.float64), s1.hex_energy.numpy().astype(np.float64)
+    f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
+    solver.eval_internal_forces(s0, s1, 1e-9, f)
+    return f.numpy().astype(np.float64), s1.hex_energy.numpy().astype(np.float64)
 
 
 def test_patch_test_and_rigid_body(device):

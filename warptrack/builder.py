@@ -302,14 +302,25 @@ class ModelBuilder:
         model.node_f_const = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.node_u_ref = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.hex_nodes = arr(mesh.hexes.astype(np.int32), wp.int32)
-        model.hex_b = arr(geo.b, wp.vec3)
-        model.hex_gamma = arr(np.transpose(geo.gamma, (0, 2, 1)), wp.vec4)
-        model.hex_volume = arr(vol, float)
-        model.hex_length = arr(geo.length, float)
-        model.hex_material = arr(mat_of.astype(np.int32), wp.int32)
-        model.hex_hourglass_stiffness = arr(k_hg, float)
-        model.hex_hourglass_damping = arr(c_hg, float)
-        model.hex_hourglass_enhanced = arr(hg_blocks, wp.mat33)
+        # element classes: elements of identical geometry and material share their precomputed
+        # data, so the kernel reads 8 node ids and a class id per element (structured track meshes
+        # have few distinct elements); an unstructured mesh simply has one class per element.
+        gamma_t = np.transpose(geo.gamma, (0, 2, 1))
+        per_elem = [geo.b.reshape(len(vol), -1), gamma_t.reshape(len(vol), -1), vol[:, None],
+                    geo.length[:, None], k_hg[:, None], c_hg[:, None], hg_blocks.reshape(len(vol), -1)]
+        class_key = np.concatenate([a / (np.abs(a).max() + 1e-300) for a in per_elem] + [mat_of[:, None]], axis=1)
+        _, first, hex_class = np.unique(np.round(class_key, 9), axis=0, return_index=True, return_inverse=True)
+        hex_class = hex_class.ravel()
+        model.class_count = len(first)
+        model.hex_class = arr(hex_class.astype(np.int32), wp.int32)
+        model.class_b = arr(geo.b[first], wp.vec3)
+        model.class_gamma = arr(gamma_t[first], wp.vec4)
+        model.class_volume = arr(vol[first], float)
+        model.class_length = arr(geo.length[first], float)
+        model.class_material = arr(mat_of[first].astype(np.int32), wp.int32)
+        model.class_hourglass_stiffness = arr(k_hg[first], float)
+        model.class_hourglass_damping = arr(c_hg[first], float)
+        model.class_hourglass_enhanced = arr(hg_blocks[first], wp.mat33)
         model.hex_prony_offset = arr(offset.astype(np.int32), wp.int32)
         model.material_lambda = arr(lam, float)
         model.material_mu = arr(mu, float)

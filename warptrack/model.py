@@ -37,10 +37,12 @@ class Model:
     Node arrays: ``node_x0`` reference coordinates [m] (N, vec3); ``node_mass`` lumped mass [kg] (N);
     ``node_free`` 1/0 per DOF (N, vec3); ``node_f_const`` constant nodal force [N] (N, vec3);
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3).
-    Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_b`` mean gradients [1/m] (M, 8, vec3);
-    ``hex_gamma`` hourglass vectors (M, 8, vec4); ``hex_volume`` [m³]; ``hex_length`` [m];
-    ``hex_material`` (M); ``hex_hourglass_stiffness`` k_hg [N/m] and ``hex_hourglass_damping``
-    c_hg [N·s/m] (M); ``hex_prony_offset`` first history slot (M, −1 if elastic).
+    Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_class`` (M) the element's class;
+    ``hex_prony_offset`` first history slot (M, −1 if elastic). Elements of identical geometry and
+    material share a class (``class_count`` K): ``class_b`` mean gradients [1/m] (K, 8, vec3);
+    ``class_gamma`` hourglass vectors (K, 8, vec4); ``class_volume`` [m³]; ``class_length`` [m];
+    ``class_material`` (K); ``class_hourglass_stiffness`` k_hg [N/m], ``class_hourglass_damping``
+    c_hg [N·s/m] (K); ``class_hourglass_enhanced`` assumed-strain blocks [N/m] (K, 7, mat33).
     Material arrays (per material): ``material_lambda``, ``material_mu`` [Pa], ``material_density``
     [kg/m³], ``material_wave_speed`` P-wave speed [m/s], ``material_prony_start``/``_count``,
     ``material_relax``; ``prony_g`` [-] and ``prony_tau`` [s] flat over all materials.

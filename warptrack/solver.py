@@ -68,8 +68,9 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
         k_hex8.eval_hex8_force,
         dim=model.hex_count,
         inputs=[
-            model.hex_nodes, model.hex_b, model.hex_gamma, model.hex_volume, model.hex_length,
-            model.hex_material, hourglass_coeff, model.hex_hourglass_enhanced, model.hex_prony_offset,
+            model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
+            model.class_volume, model.class_length, model.class_material, hourglass_coeff,
+            model.class_hourglass_enhanced,
             model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
             model.material_prony_start, model.material_prony_count, model.material_relax,
             model.prony_g, model.prony_tau,
@@ -134,16 +135,17 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
                     state_out: State):
-    """Central-difference update of all nodes."""
+    """Central-difference update of all nodes and of the time; clears ``node_f`` and
+    ``node_f_ext`` for the next step."""
     wp.launch(
         k_integrate.integrate_nodes,
         dim=model.node_count,
         inputs=[
             model.node_mass, model.node_free, model.node_f_const,
-            state_in.node_u, state_in.node_v, state_in.node_work, node_f, node_f_ext,
-            wp.vec3(*control.gravity), float(control.mass_damping), float(dt),
+            state_in.node_u, state_in.node_v, state_in.node_work, state_in.time,
+            wp.vec3(*control.gravity), float(control.mass_damping), float(dt), node_f, node_f_ext,
         ],
-        outputs=[state_out.node_u, state_out.node_v, state_out.node_work],
+        outputs=[state_out.node_u, state_out.node_v, state_out.node_work, state_out.time],
         device=model.device,
     )
 
@@ -219,10 +221,10 @@ class ExplicitSolver:
 
     # -- time step ---------------------------------------------------------------------------
     def hourglass_coefficients(self, dynamic: bool = True) -> wp.array:
-        """Per-element hourglass stiffness [N/m] or damping [N·s/m] for the active mode."""
+        """Per-class hourglass stiffness [N/m] or damping [N·s/m] for the active mode."""
         if self.config.hourglass == "viscous" and dynamic:
-            return self.model.hex_hourglass_damping
-        return self.model.hex_hourglass_stiffness
+            return self.model.class_hourglass_damping
+        return self.model.class_hourglass_stiffness
 
     def stable_dt(self) -> float:
         """Stable time step [s] × safety factor.
@@ -260,19 +262,23 @@ class ExplicitSolver:
                 dt = min(dt, ext.stable_dt(m))
         return self.config.safety_factor * dt
 
-    # -- one explicit step -------------------------------------------------------------------
-    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
-        """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only)."""
-        model = self.model
+    def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array) -> None:
+        """Element forces only (the first stage of :meth:`step`), subtracted from ``node_f`` [N];
+        element energies, stresses and Prony histories go to ``state_out``. For tests and probes."""
         cfg = self.config
-        self.node_f.zero_()
-        self.node_f_ext.zero_()
         eval_hex8_forces(
-            model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
+            self.model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
             state_in.node_v, state_in.hex_prony, state_in.hex_dissipation, dt, dt,
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
-            state_out.hex_dissipation, state_out.hex_stress, self.node_f,
+            state_out.hex_dissipation, state_out.hex_stress, node_f,
         )
+
+    # -- one explicit step -------------------------------------------------------------------
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
+        at zero (the previous step's integration cleared them)."""
+        model = self.model
+        self.eval_internal_forces(state_in, state_out, dt, self.node_f)
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
@@ -283,7 +289,6 @@ class ExplicitSolver:
         integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out)
         for ext in model.extensions.values():
             ext.advance(model, state_in, state_out, control, dt)
-        advance_time(model, state_in, dt, state_out)
 
     # -- energies ----------------------------------------------------------------------------
     def energies(self, state: State) -> dict[str, float]:
@@ -389,6 +394,7 @@ class ExplicitSolver:
         if model.prony_history_count:
             s["Ax"].zero_()
             internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
+        self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
         return {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol)}
 
     def _jacobi_inverse(self) -> wp.array:

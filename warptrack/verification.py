@@ -148,14 +148,15 @@ def case_patch(device) -> list[CaseResult]:
     u = model.mesh.nodes @ A.T
     s_in, s_out = model.state(record_stress=True), model.state(record_stress=True)
     s_in.node_u.assign(u.astype(np.float32))
-    solver.step(s_in, s_out, Control(), 1e-9)
+    f_int = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
+    solver.eval_internal_forces(s_in, s_out, 1e-9, f_int)
     eps = 0.5 * (A + A.T)
     sig = mat.lame_lambda * np.trace(eps) * np.eye(3) + 2 * mat.shear_modulus * eps
     ref = np.array([sig[0, 0], sig[1, 1], sig[2, 2], sig[1, 2], sig[0, 2], sig[0, 1]])
     got = s_out.hex_stress.numpy()
     scale = np.abs(ref).max()
     stress_err = float(np.abs(got - ref).max() / scale)
-    f = solver.node_f.numpy()
+    f = f_int.numpy()
     typical = scale * float(np.mean(model.geometry.volume)) ** (2 / 3)
     force_err = float(np.abs(f[inner]).max() / typical)
     e = s_out.hex_energy.numpy()
