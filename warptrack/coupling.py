@@ -1,0 +1,952 @@
+"""Vehicle–track coupling: the vehicle of :mod:`warptrack.vehicle` running on an explicit track
+model, as a :class:`~warptrack.model.Model` extension; a moving constant load (a verification
+load); and the gravity preload of both.
+
+Using it (any model whose rail top is a line of mesh nodes)::
+
+    model = builder.finalize(device)
+    line = rail_top_line(builder.mesh, y=0.0, z=0.176)        # or RailTopLine(x, node)
+    veh = VehicleCoupling.attach(model, PAPER_VEHICLE, rails=[line],
+                                 profiles=[Profile.random(FraPsd(6), length=120.0, x0=-10.0)],
+                                 speed=0.0, x_lead=30.0)        # registers model.extensions["vehicle"]
+    solver = ExplicitSolver(model)
+    state, state_next = model.state(), model.state()          # after attach
+    control = Control(gravity=(0.0, 0.0, -9.81))
+    veh.preload(solver, state, control)                       # track + vehicle in static equilibrium
+    veh.set_speed(80.0)
+    for n in range(steps):
+        solver.step(state, state_next, control, dt); state, state_next = state_next, state
+    w = veh.train_induced_displacement(state)                 # u − u(track self-weight only)
+
+Step order and conventions
+--------------------------
+``ExplicitSolver.step`` calls :meth:`VehicleCoupling.eval_forces` after the track's internal
+forces at u_n: the Hertz contact at (u_n, q_n, x_n) writes the wheel forces into a scratch array
+of the coupling and their reaction (−q in z plus μ·q·t) into ``node_f_ext`` (so the track's
+external-work counter sees it), split over the two rail-top nodes bracketing each wheel with the
+linear weights that interpolate u_z there (the consistent load). After the track update,
+:meth:`VehicleCoupling.advance` steps the vehicle (q_n, v_{n−1/2} → q_{n+1}, v_{n+1/2},
+x_{n+1} = x_n + Δt·speed) and accumulates its energies. As for the track's connector forces and
+element energies, ``wheel_force`` / ``wheel_delta`` / the energies stored in state_{n+1} are the
+values at t_n. Nothing allocates or synchronises in a step (CUDA-graph capturable); the speed is
+a device array (:meth:`VehicleCoupling.set_speed` writes it in place).
+
+Per-step arrays live in ``state.extensions[name]`` (a :class:`VehicleState`): ``q`` [m, rad]
+(10), ``v`` (v_{n−1/2}), ``x`` (leading wheelset [m], 1), ``wheel_force`` [N] and
+``wheel_delta`` [m] (contacts), ``energy`` [J] (6: kinetic, suspension strain, Hertz energy,
+damper dissipation, gravity work, irregularity work). ``State.arrays()`` and checkpoints pick
+them up.
+
+Energy account (added to :meth:`ExplicitSolver.energies`)
+---------------------------------------------------------
+Power balance of the coupled system: the Hertz force does work −q·u̇_rail on the track (counted by
+the track's integrator as external work), +q·ż_w on the wheel, and stores q·δ̇ in the contact,
+δ = u_rail + r − z_w; these cancel except for q·ṙ, the work of the rail-top profile moving under
+the wheel (ṙ = speed·dr/dx). So the coupling reports: ``kinetic`` += ½ vᵀMv, ``strain`` +=
+½ qᵀKq + Σ (2/5)·q·δ (Hertz potential (2/5)G^(−3/2)δ^(5/2)), ``dissipated_vehicle_dampers`` =
+∫ vᵀCv dt, ``external_work`` += ∫ f_gravity·v dt + ∫ Σ q ṙ dt; and the same split under
+``vehicle_*`` keys for reading (those are not summed into the balance). The stored energies are
+absolute (from the zero configuration) while the work counters start at the preload, so the
+balance carries a constant offset (the preload's stored energy): use its change.
+
+Gravity
+-------
+The track's gravity is ``Control.gravity``; the vehicle's is ``VehicleParams.gravity`` (its
+``gravity_force``), always on. Preload with the same ``Control`` as the run.
+
+Kernels of this module (energy accounting, the moving load) should move to ``kernels/`` with the
+next core change (see :mod:`warptrack.kernels.vehicle` for the contact and vehicle update).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels import vehicle as vehicle_kernels
+from .kernels.vehicle import find_segment, sample_uniform_table
+from .vehicle import (
+    DOF_COUNT,
+    VehicleParams,
+    VehicleSystem,
+    _sample_table,
+    advance_vehicle,
+    eval_wheel_rail_forces,
+    hertz_compression,
+    hertz_force,
+    irregularity_table,
+    static_equilibrium,
+    vehicle_system,
+)
+
+wp.set_module_options({"enable_backward": False})
+
+PI64 = wp.constant(wp.float64(math.pi))
+
+ENERGY_COUNT = 6
+"""Entries of ``VehicleState.energy``: kinetic, suspension strain, Hertz, damper dissipation,
+gravity work, irregularity work [J]."""
+
+CONTACT_LOAD_FACTOR = 4.0
+"""Largest contact load, in static loads, assumed by :meth:`VehicleCoupling.stable_dt` for the
+Hertz stiffness 1.5 P^(1/3)/G (a dynamic load 4× static raises it by 4^(1/3) = 1.59)."""
+
+
+# -- rail-top lines -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RailTopLine:
+    """Rail-top contact line of one rail: mesh nodes ``node`` (int, [n]) at ``x`` [m] ([n],
+    strictly increasing). The wheel meets the rail top where it crosses this line."""
+
+    x: np.ndarray
+    node: np.ndarray
+
+    def __post_init__(self):
+        x = np.asarray(self.x, dtype=np.float64).ravel()
+        node = np.asarray(self.node, dtype=np.int64).ravel()
+        if x.shape != node.shape or x.size < 2:
+            raise ValueError("RailTopLine: x and node need the same length >= 2")
+        if np.any(np.diff(x) <= 0.0):
+            raise ValueError("RailTopLine: x must be strictly increasing [m]")
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "node", node)
+
+    def weights(self, x):
+        """(node_a, node_b, w_b, inside) of the linear interpolation at positions ``x`` [m]: the
+        value there is (1 − w_b)·f[node_a] + w_b·f[node_b] (the kernel's rule); ``inside`` is False
+        beyond the line's ends (rigid rail there, no load)."""
+        x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+        inside = (x >= self.x[0]) & (x <= self.x[-1])
+        i = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, self.x.size - 2)
+        w = (x - self.x[i]) / (self.x[i + 1] - self.x[i])
+        return self.node[i], self.node[i + 1], np.where(inside, w, 0.0), inside
+
+    def contact_weights(self, x: float, patch_length: float = 0.0):
+        """(nodes, weights) of a contact at ``x`` [m]: the linear interpolation weights
+        (``patch_length`` 0) or their average over the patch [x − h/2, x + h/2] clipped to the
+        line (the kernels' rules); empty beyond the line."""
+        x = float(x)
+        if patch_length <= 0.0:
+            a, b, w, inside = self.weights([x])
+            if not inside[0]:
+                return np.zeros(0, dtype=np.int64), np.zeros(0)
+            return np.array([a[0], b[0]]), np.array([1.0 - w[0], w[0]])
+        lo = max(x - 0.5 * patch_length, self.x[0])
+        hi = min(x + 0.5 * patch_length, self.x[-1])
+        nodes, weights = [], []
+        for i in range(self.x.size - 1):
+            s0, s1 = max(lo, self.x[i]), min(hi, self.x[i + 1])
+            if s1 <= s0:
+                continue
+            L = self.x[i + 1] - self.x[i]
+            ib = (0.5 * (s1 * s1 - s0 * s0) - self.x[i] * (s1 - s0)) / L
+            nodes += [self.node[i], self.node[i + 1]]
+            weights += [((s1 - s0) - ib) / patch_length, ib / patch_length]
+        return np.asarray(nodes, dtype=np.int64), np.asarray(weights)
+
+    def sample(self, values, x):
+        """Interpolate a nodal scalar field ``values`` [node_count] at ``x`` [m] (0 outside)."""
+        a, b, w, inside = self.weights(x)
+        return np.where(inside, (1.0 - w) * values[a] + w * values[b], 0.0)
+
+
+def rail_top_line(mesh, *, y: float, z: float, tol: float = 1e-6, x_range=None) -> RailTopLine:
+    """The nodes of ``mesh`` on the line (y, z) [m] (within ``tol``), sorted by x; optionally
+    only those with x in ``x_range`` = (lo, hi) [m]."""
+    x, yy, zz = mesh.nodes.T
+    sel = (np.abs(yy - y) <= tol) & (np.abs(zz - z) <= tol)
+    if x_range is not None:
+        sel &= (x >= x_range[0] - tol) & (x <= x_range[1] + tol)
+    ids = np.flatnonzero(sel)
+    if ids.size < 2:
+        raise ValueError(f"rail_top_line: fewer than 2 nodes on the line y = {y}, z = {z} m")
+    ids = ids[np.argsort(x[ids])]
+    return RailTopLine(x[ids], ids)
+
+
+def _line_arrays(lines, device):
+    """CSR device arrays of several lines: x (float64), node (int32), start (int32, [lines + 1])."""
+    x = np.concatenate([ln.x for ln in lines])
+    node = np.concatenate([ln.node for ln in lines])
+    start = np.cumsum([0] + [ln.x.size for ln in lines])
+    return (wp.array(x, dtype=wp.float64, device=device),
+            wp.array(node.astype(np.int32), dtype=wp.int32, device=device),
+            wp.array(start.astype(np.int32), dtype=wp.int32, device=device))
+
+
+def _scatter_line_load(loads, line: RailTopLine, x, force):
+    """Add ``force`` [N] (vec3) at ``x`` [m] onto ``loads`` [N, 3] with the line's linear weights
+    (nothing beyond the line's ends)."""
+    a, b, w, inside = line.weights([x])
+    if inside[0]:
+        loads[a[0]] += (1.0 - w[0]) * np.asarray(force)
+        loads[b[0]] += w[0] * np.asarray(force)
+
+
+# -- vehicles with fewer DOFs ---------------------------------------------------------------------
+def pad_to_device_dofs(system: VehicleSystem) -> VehicleSystem:
+    """A copy of ``system`` with dummy DOFs appended up to the device kernels' 10 (mass 1 kg,
+    a 1 N/m spring to ground, no damping, no gravity: they stay at 0 and carry no energy), so a
+    quarter car (2 DOFs) runs through the same kernels. Wheel DOF indices are unchanged."""
+    n = system.dof_count
+    if n == DOF_COUNT:
+        return system
+    if n > DOF_COUNT:
+        raise ValueError(f"pad_to_device_dofs: {n} DOFs, the device kernels hold {DOF_COUNT}")
+    pad = DOF_COUNT - n
+    K = np.zeros((DOF_COUNT, DOF_COUNT))
+    C = np.zeros((DOF_COUNT, DOF_COUNT))
+    K[:n, :n], C[:n, :n] = system.stiffness, system.damping
+    K[n:, n:] = np.eye(pad)
+    return VehicleSystem(
+        mass=np.concatenate([system.mass, np.ones(pad)]), stiffness=K, damping=C,
+        gravity_force=np.concatenate([system.gravity_force, np.zeros(pad)]),
+        wheel_dof=system.wheel_dof.copy(), wheel_offset=system.wheel_offset.copy(),
+        wheel_rail=system.wheel_rail.copy(), hertz_g=system.hertz_g, friction=system.friction,
+    )
+
+
+def static_on_rail(system: VehicleSystem, rail_z):
+    """Static vehicle state ``(q, loads)`` on rail-top heights ``rail_z`` [m] (shape [c]: track
+    deflection plus irregularity under each contact), with every contact's Hertz compression
+    exact: δ_c = rail_z_c − z_w = G·P_c^(2/3).
+
+    :func:`~warptrack.vehicle.static_equilibrium` gives the body DOFs and each wheel DOF's total
+    load; where a wheel DOF has several contacts (a wheelset on two rails at different heights),
+    its height is refined here by Newton on Σ_c ((rail_z_c − z)/G)^(3/2) = load, which splits the
+    load between the rails by their heights, and the body DOFs are re-solved."""
+    rail_z = np.broadcast_to(np.asarray(rail_z, dtype=float), system.wheel_dof.shape).copy()
+    q, loads = static_equilibrium(system, rail_z=rail_z)
+    dof = system.wheel_dof
+    G = system.hertz_g
+    wheels = np.unique(dof)
+    if all(np.count_nonzero(dof == d) == 1 for d in wheels):
+        return q, loads
+    free = np.setdiff1d(np.arange(system.dof_count), wheels)
+    K, f = system.stiffness, system.gravity_force
+    for _ in range(50):
+        total = K[wheels] @ q - f[wheels]
+        q_old = q[wheels].copy()
+        for j, d in enumerate(wheels):
+            rz = rail_z[dof == d]
+            z = q[d]
+            for _ in range(50):
+                delta = np.maximum(rz - z, 1e-15)
+                g = np.sum((delta / G) ** 1.5) - total[j]
+                dg = -1.5 * np.sum(np.sqrt(delta / G)) / G
+                step = g / dg
+                z -= step
+                if abs(step) < 1e-16 + 1e-13 * abs(z):
+                    break
+            q[d] = z
+        q[free] = np.linalg.solve(K[np.ix_(free, free)], f[free] - K[np.ix_(free, wheels)] @ q[wheels])
+        if np.max(np.abs(q[wheels] - q_old)) < 1e-15:
+            break
+    loads = hertz_force(rail_z - q[dof], G)
+    return q, loads
+
+
+# -- static solves with extra loads ---------------------------------------------------------------
+def solve_static_with_loads(solver, state_in, state_out, control, node_loads=None, *,
+                            tol: float = 1e-7, method: str = "auto"):
+    """Fully relaxed static solve (``dt = inf``) with extra nodal loads ``node_loads`` [N]
+    (shape [node_count, 3]) on top of the model's loads and gravity.
+
+    ``method``: ``"solver"`` = ``solver.solve_static``; ``"host"`` = :func:`host_static_solve`
+    (the same CG with numpy vector algebra, the CPU work-around); ``"auto"`` = host on CPU
+    devices for elastic models, the solver otherwise.
+
+    Work-around: ``solve_static`` does not see extensions, so the loads are added to
+    ``model.node_f_const`` for its solve and the original is restored afterwards (the model is
+    unchanged on return)."""
+    model = solver.model
+    if method == "auto":
+        method = "host" if (model.device.is_cpu and not model.prony_history_count) else "solver"
+    if method == "host":
+        return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol)
+    if method != "solver":
+        raise ValueError(f"solve_static_with_loads: method must be 'auto', 'host' or 'solver', "
+                         f"got {method!r}")
+    if node_loads is None or not np.any(node_loads):
+        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol)
+    original = model.node_f_const.numpy().copy()  # numpy() may be a view (CPU)
+    try:
+        model.node_f_const.assign((original + np.asarray(node_loads)).astype(np.float32))
+        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol)
+    finally:
+        model.node_f_const.assign(original)
+
+
+def _self_weight(solver, state, control, tol, method="auto"):
+    """Track displacement under its self-weight only [m] (host copy, [N, 3]); leaves ``state``
+    untouched."""
+    if not np.any(np.asarray(control.gravity)):
+        return np.zeros((solver.model.node_count, 3))
+    tmp = solver.model.state(track_energy=False)
+    solve_static_with_loads(solver, state, tmp, control, None, tol=tol, method=method)
+    return tmp.node_u.numpy().astype(np.float64)
+
+
+def _reset_track(state, u):
+    """Put the track of ``state`` at rest at displacement ``u`` [m] with cleared histories."""
+    state.node_u.assign(np.asarray(u, dtype=np.float32))
+    state.node_v.zero_()
+    for arr in (state.hex_energy, state.hex_dissipation, state.node_work, state.connector_energy,
+                state.face_energy, state.connector_force):
+        arr.zero_()
+
+
+# -- kernels --------------------------------------------------------------------------------------
+@wp.kernel
+def accumulate_vehicle_energy(
+    # Model:
+    vehicle_inv_mass: wp.array(dtype=wp.float64),
+    vehicle_stiffness: wp.array2d(dtype=wp.float64),
+    vehicle_damping: wp.array2d(dtype=wp.float64),
+    vehicle_gravity_force: wp.array(dtype=wp.float64),
+    wheel_offset: wp.array(dtype=wp.float64),
+    wheel_rail: wp.array(dtype=wp.int32),
+    irregularity_x0: wp.float64,
+    irregularity_dx: wp.float64,
+    irregularity_values: wp.array2d(dtype=wp.float64),
+    # State in:
+    vehicle_q_in: wp.array(dtype=wp.float64),
+    vehicle_v_in: wp.array(dtype=wp.float64),
+    vehicle_x_in: wp.array(dtype=wp.float64),
+    vehicle_energy_in: wp.array(dtype=wp.float64),
+    wheel_force: wp.array(dtype=wp.float64),
+    wheel_delta: wp.array(dtype=wp.float64),
+    vehicle_v_next: wp.array(dtype=wp.float64),
+    # Control:
+    vehicle_speed: wp.array(dtype=wp.float64),
+    dt: wp.float64,
+    # State out:
+    vehicle_energy_out: wp.array(dtype=wp.float64),
+    wheel_force_out: wp.array(dtype=wp.float64),
+    wheel_delta_out: wp.array(dtype=wp.float64),
+):
+    """Vehicle energies at t_n (launch with dim 1): kinetic ½ Σ m v_n² with v_n the mean of the
+    half-step velocities, suspension strain ½ qᵀKq, Hertz (2/5)·q·δ; and the increments over the
+    step of the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and irregularity
+    work Σ q_c [r(x_c + sΔt/2) − r(x_c − sΔt/2)]. Copies the contact forces of this step into the
+    output state."""
+    n = vehicle_q_in.shape[0]
+    kinetic = wp.float64(0.0)
+    strain = wp.float64(0.0)
+    damp = wp.float64(0.0)
+    grav = wp.float64(0.0)
+    for i in range(n):
+        vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
+        kinetic += wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
+        kq = wp.float64(0.0)
+        cv = wp.float64(0.0)
+        for j in range(n):
+            kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
+            cv += vehicle_damping[i, j] * vehicle_v_in[j]
+        strain += wp.float64(0.5) * vehicle_q_in[i] * kq
+        damp += cv * vm * dt
+        grav += vehicle_gravity_force[i] * vm * dt
+    hertz = wp.float64(0.0)
+    irr = wp.float64(0.0)
+    half = wp.float64(0.5) * vehicle_speed[0] * dt
+    for c in range(wheel_force.shape[0]):
+        q = wheel_force[c]
+        d = wheel_delta[c]
+        wheel_force_out[c] = q
+        wheel_delta_out[c] = d
+        if q > wp.float64(0.0):
+            hertz += wp.float64(0.4) * q * d
+        xc = vehicle_x_in[0] - wheel_offset[c]
+        r_ahead = sample_uniform_table(irregularity_values, wheel_rail[c], irregularity_x0,
+                                       irregularity_dx, xc + half)
+        r_behind = sample_uniform_table(irregularity_values, wheel_rail[c], irregularity_x0,
+                                        irregularity_dx, xc - half)
+        irr += q * (r_ahead - r_behind)
+    vehicle_energy_out[0] = kinetic
+    vehicle_energy_out[1] = strain
+    vehicle_energy_out[2] = hertz
+    vehicle_energy_out[3] = vehicle_energy_in[3] + damp
+    vehicle_energy_out[4] = vehicle_energy_in[4] + grav
+    vehicle_energy_out[5] = vehicle_energy_in[5] + irr
+
+
+@wp.func
+def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
+    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L, N_b = (s − xa)/L."""
+    L = xb - xa
+    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
+    return (s1 - s0) - ib, ib
+
+
+@wp.kernel
+def eval_wheel_contact_patch(
+    # Model:
+    rail_top_x: wp.array(dtype=wp.float64),
+    rail_top_node: wp.array(dtype=wp.int32),
+    rail_top_start: wp.array(dtype=wp.int32),
+    wheel_offset: wp.array(dtype=wp.float64),
+    wheel_dof: wp.array(dtype=wp.int32),
+    wheel_rail: wp.array(dtype=wp.int32),
+    hertz_g: wp.float64,
+    friction: wp.float64,
+    tangent_dir: wp.vec3,
+    patch_length: wp.float64,
+    irregularity_x0: wp.float64,
+    irregularity_dx: wp.float64,
+    irregularity_values: wp.array2d(dtype=wp.float64),
+    # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    vehicle_q: wp.array(dtype=wp.float64),
+    vehicle_x: wp.array(dtype=wp.float64),
+    # State out:
+    wheel_force: wp.array(dtype=wp.float64),
+    wheel_delta: wp.array(dtype=wp.float64),
+    node_f: wp.array(dtype=wp.vec3),
+):
+    """``eval_wheel_contact`` with the rail height averaged over a contact patch [x − h/2,
+    x + h/2] (h = ``patch_length`` [m]) of the piecewise-linear rail-top interpolant, and the
+    load spread with the same weights w_i = (1/h)∫_patch N_i (consistent: Σ w_i = 1 on the
+    line, the load's resultant and moment are kept). The parts of the patch beyond the line's
+    ends see a rigid rail and load nothing. The irregularity is taken at the patch centre."""
+    c = wp.tid()
+    rail = wheel_rail[c]
+    xw = vehicle_x[0] - wheel_offset[c]
+    lo = rail_top_start[rail]
+    hi = rail_top_start[rail + 1]
+    a = wp.max(xw - wp.float64(0.5) * patch_length, rail_top_x[lo])
+    b = wp.min(xw + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
+    z_rail = wp.float64(0.0)
+    seg_a = find_segment(rail_top_x, lo, hi, a)
+    seg_b = find_segment(rail_top_x, lo, hi, b)
+    if b > a and seg_a >= 0 and seg_b >= 0:
+        for i in range(seg_a, seg_b + 1):
+            s0 = wp.max(a, rail_top_x[i])
+            s1 = wp.min(b, rail_top_x[i + 1])
+            if s1 > s0:
+                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
+                z_rail += (ia * wp.float64(node_u[rail_top_node[i]][2])
+                           + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
+    r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
+    delta = z_rail + r - vehicle_q[wheel_dof[c]]
+    q = vehicle_kernels.hertz_force(delta, hertz_g)
+    wheel_force[c] = q
+    wheel_delta[c] = delta
+    if q > wp.float64(0.0) and b > a and seg_a >= 0 and seg_b >= 0:
+        qf = float(q)
+        f = float(friction) * qf * tangent_dir + wp.vec3(0.0, 0.0, -qf)
+        for i in range(seg_a, seg_b + 1):
+            s0 = wp.max(a, rail_top_x[i])
+            s1 = wp.min(b, rail_top_x[i + 1])
+            if s1 > s0:
+                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
+                wp.atomic_add(node_f, int(rail_top_node[i]), float(ia / patch_length) * f)
+                wp.atomic_add(node_f, int(rail_top_node[i + 1]), float(ib / patch_length) * f)
+
+
+@wp.func
+def moving_load_position(x0: wp.float64, speed: wp.float64, ramp: wp.float64, t: wp.float64):
+    """Load position [m] at time t [s]: speed rising as (1 − cos(πt/T))/2 over the ramp time T,
+    then constant (T = 0: constant speed from t = 0)."""
+    if ramp <= wp.float64(0.0):
+        return x0 + speed * t
+    if t < ramp:
+        return x0 + wp.float64(0.5) * speed * (t - ramp / PI64 * wp.sin(PI64 * t / ramp))
+    return x0 + speed * (t - wp.float64(0.5) * ramp)
+
+
+@wp.kernel
+def apply_moving_load(
+    # Model:
+    line_x: wp.array(dtype=wp.float64),
+    line_node: wp.array(dtype=wp.int32),
+    line_start: wp.array(dtype=wp.int32),
+    line_force: wp.array(dtype=wp.vec3),
+    x0: wp.float64,
+    speed: wp.float64,
+    ramp: wp.float64,
+    # State in:
+    time: wp.array(dtype=wp.float64),
+    # State out:
+    node_f_ext: wp.array(dtype=wp.vec3),
+):
+    """The load share ``line_force[l]`` [N] of line l at the moving position, split on the two
+    bracketing nodes with linear weights (nothing beyond the line's ends). One thread per line."""
+    l = wp.tid()
+    x = moving_load_position(x0, speed, ramp, time[0])
+    lo = line_start[l]
+    hi = line_start[l + 1]
+    seg = find_segment(line_x, lo, hi, x)
+    if seg >= 0:
+        w = float((x - line_x[seg]) / (line_x[seg + 1] - line_x[seg]))
+        f = line_force[l]
+        wp.atomic_add(node_f_ext, int(line_node[seg]), (1.0 - w) * f)
+        wp.atomic_add(node_f_ext, int(line_node[seg + 1]), w * f)
+
+
+# -- the vehicle extension ------------------------------------------------------------------------
+class VehicleState:
+    """Per-step vehicle arrays (float64, on the model's device): ``q`` [m, rad] (10), ``v``
+    (v_{n−1/2}, 10), ``x`` leading-wheelset position [m] (1), ``wheel_force`` [N] and
+    ``wheel_delta`` [m] (contacts; values at the previous step, see the module docstring),
+    ``energy`` [J] (:data:`ENERGY_COUNT`)."""
+
+    def __init__(self, q, v, x, contact_count, device):
+        def f64(a):
+            return wp.array(np.asarray(a, dtype=np.float64), dtype=wp.float64, device=device)
+
+        self.q = f64(q)
+        self.v = f64(v)
+        self.x = f64([x])
+        self.wheel_force = f64(np.zeros(contact_count))
+        self.wheel_delta = f64(np.zeros(contact_count))
+        self.energy = f64(np.zeros(ENERGY_COUNT))
+
+
+class VehicleCoupling:
+    """A vehicle on a track model (a :class:`~warptrack.model.Model` extension).
+
+    Args:
+        vehicle: :class:`~warptrack.vehicle.VehicleParams` (the 10-DOF model) or a
+            :class:`~warptrack.vehicle.VehicleSystem` (fewer DOFs are padded, see
+            :func:`pad_to_device_dofs`).
+        rails: one :class:`RailTopLine` per rail the vehicle spans (1 half form, 2 full form).
+        profiles: irregularity :class:`~warptrack.irregularity.Profile` per rail (one: all
+            rails), on a common uniform grid; None: smooth rails.
+        speed: running speed [m/s] (changeable: :meth:`set_speed`).
+        x_lead: position of the leading wheelset at t = 0 [m].
+        tangent_dir: direction of the tangential rail load μ·q [-] (unit vector; default +x,
+            the direction of travel, as a braking wheel pushes the rail).
+        friction: μ [-]; None: the system's (0.3 for the paper vehicle, 0 for a quarter car).
+        patch_length: h [m]; 0 (default): point contact (``eval_wheel_contact``: rail height
+            and load by the linear shape functions at the contact point); > 0: both averaged
+            over a patch of length h (``eval_wheel_contact_patch``). On a coarse solid mesh a
+            nodal point load indents its node by ~P/(E·Δx); as the wheel moves from a node
+            (all load on one node) to mid-element (half on each) the rail height under it
+            ripples at the element-passing frequency v/Δx, a mesh artefact that can exceed the
+            fastener-passing response. h ≈ Δx (one element) keeps the load on 2–3 nodes with
+            smoothly varying weights and removes most of it.
+        name: key of the extension in ``model.extensions`` and ``state.extensions``.
+        device: Warp device (the model's; :meth:`attach` sets it).
+    """
+
+    def __init__(self, vehicle, rails, profiles=None, *, speed: float = 0.0, x_lead: float = 0.0,
+                 tangent_dir=(1.0, 0.0, 0.0), friction: float | None = None,
+                 patch_length: float = 0.0, name: str = "vehicle", device="cpu"):
+        system = vehicle_system(vehicle) if isinstance(vehicle, VehicleParams) else vehicle
+        self.system_original = system
+        self.system = pad_to_device_dofs(system)
+        if friction is not None:
+            self.system = dataclasses.replace(self.system, friction=float(friction))
+        rails = [rails] if isinstance(rails, RailTopLine) else list(rails)
+        if len(rails) != self.system.rail_count:
+            raise ValueError(f"VehicleCoupling: {len(rails)} rail lines for a vehicle on "
+                             f"{self.system.rail_count} rail(s)")
+        self.rails = rails
+        self.name = name
+        self.device = wp.get_device(device)
+        if not (patch_length >= 0.0 and math.isfinite(patch_length)):
+            raise ValueError(f"VehicleCoupling: patch_length must be >= 0 [m], got {patch_length}")
+        self.patch_length = float(patch_length)
+        t = np.asarray(tangent_dir, dtype=float)
+        self.tangent_dir = tuple(t / np.linalg.norm(t))
+        if profiles is None:
+            span = [min(ln.x[0] for ln in rails) - 1e3, max(ln.x[-1] for ln in rails) + 1e3]
+            self.table = (span[0], span[1] - span[0], np.zeros((len(rails), 2)))
+        else:
+            self.table = irregularity_table(profiles, rail_count=len(rails))
+        self.x_lead = float(x_lead)
+        s, d = self.system, self.device
+
+        def f64(a):
+            return wp.array(np.asarray(a, dtype=np.float64), dtype=wp.float64, device=d)
+
+        def i32(a):
+            return wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=d)
+
+        self.rail_top_x, self.rail_top_node, self.rail_top_start = _line_arrays(rails, d)
+        self.inv_mass = f64(1.0 / s.mass)
+        self.stiffness = f64(s.stiffness)
+        self.damping = f64(s.damping)
+        self.gravity_force = f64(s.gravity_force)
+        self.wheel_offset = f64(s.wheel_offset)
+        self.wheel_dof = i32(s.wheel_dof)
+        self.wheel_rail = i32(s.wheel_rail)
+        self.irregularity = f64(self.table[2])
+        self.speed = f64([speed])
+        # scratch: contact forces of the current step (eval_forces -> advance)
+        self._wheel_force = f64(np.zeros(s.contact_count))
+        self._wheel_delta = f64(np.zeros(s.contact_count))
+        q0, loads = static_equilibrium(s)
+        self._q_init = q0
+        self.static_loads = loads
+        self.node_u_reference = None
+        self.preload_info = None
+
+    @classmethod
+    def attach(cls, model, vehicle, rails, profiles=None, *, name: str = "vehicle", **kwargs):
+        """Build on ``model``'s device and register as ``model.extensions[name]`` (do it before
+        creating states). Returns the coupling."""
+        ext = cls(vehicle, rails, profiles, name=name, device=model.device, **kwargs)
+        model.extensions[name] = ext
+        return ext
+
+    # -- geometry -------------------------------------------------------------------------------
+    def wheel_x(self, x_lead=None) -> np.ndarray:
+        """Contact positions [m], shape [c], for the leading-wheelset position ``x_lead`` [m]
+        (default the initial one)."""
+        x = self.x_lead if x_lead is None else float(x_lead)
+        return x - self.system.wheel_offset
+
+    def irregularity_at(self, x) -> np.ndarray:
+        """Profile height r [m] under each contact at contact positions ``x`` [m], shape [c]
+        (the kernel's clamped table interpolation)."""
+        x0, dx, values = self.table
+        return _sample_table(values, self.system.wheel_rail, x0, dx, np.asarray(x, dtype=float))
+
+    def set_speed(self, speed: float) -> None:
+        """Running speed [m/s] from the next step on (in place: a captured graph sees it)."""
+        self.speed.assign(np.array([speed], dtype=np.float64))
+
+    # -- extension protocol ---------------------------------------------------------------------
+    def init_state(self, state) -> None:
+        if state.node_u.device != self.device:
+            raise ValueError(f"VehicleCoupling on {self.device}, state on {state.node_u.device}")
+        state.extensions[self.name] = VehicleState(
+            self._q_init, np.zeros(DOF_COUNT), self.x_lead, self.system.contact_count, self.device)
+
+    def eval_forces(self, model, state_in, control, dt, node_f, node_f_ext) -> None:
+        vs = state_in.extensions[self.name]
+        x0, dx, _ = self.table
+        if self.patch_length > 0.0:
+            wp.launch(
+                eval_wheel_contact_patch, dim=self.system.contact_count,
+                inputs=[self.rail_top_x, self.rail_top_node, self.rail_top_start, self.wheel_offset,
+                        self.wheel_dof, self.wheel_rail, wp.float64(self.system.hertz_g),
+                        wp.float64(self.system.friction), wp.vec3(*self.tangent_dir),
+                        wp.float64(self.patch_length), wp.float64(x0), wp.float64(dx),
+                        self.irregularity, state_in.node_u, vs.q, vs.x],
+                outputs=[self._wheel_force, self._wheel_delta, node_f_ext], device=self.device)
+            return
+        eval_wheel_rail_forces(
+            rail_top_x=self.rail_top_x, rail_top_node=self.rail_top_node,
+            rail_top_start=self.rail_top_start, wheel_offset=self.wheel_offset,
+            wheel_dof=self.wheel_dof, wheel_rail=self.wheel_rail, hertz_g=self.system.hertz_g,
+            friction=self.system.friction, tangent_dir=self.tangent_dir,
+            irregularity_x0=x0, irregularity_dx=dx, irregularity_values=self.irregularity,
+            node_u=state_in.node_u, vehicle_q=vs.q, vehicle_x=vs.x,
+            wheel_force=self._wheel_force, wheel_delta=self._wheel_delta, node_f=node_f_ext)
+
+    def advance(self, model, state_in, state_out, control, dt) -> None:
+        vi = state_in.extensions[self.name]
+        vo = state_out.extensions[self.name]
+        advance_vehicle(
+            vehicle_inv_mass=self.inv_mass, vehicle_stiffness=self.stiffness,
+            vehicle_damping=self.damping, vehicle_gravity_force=self.gravity_force,
+            wheel_dof=self.wheel_dof, vehicle_q_in=vi.q, vehicle_v_in=vi.v, vehicle_x_in=vi.x,
+            wheel_force=self._wheel_force, vehicle_speed=self.speed, dt=dt,
+            vehicle_q_out=vo.q, vehicle_v_out=vo.v, vehicle_x_out=vo.x)
+        x0, dx, _ = self.table
+        wp.launch(
+            accumulate_vehicle_energy, dim=1,
+            inputs=[self.inv_mass, self.stiffness, self.damping, self.gravity_force,
+                    self.wheel_offset, self.wheel_rail, wp.float64(x0), wp.float64(dx),
+                    self.irregularity, vi.q, vi.v, vi.x, vi.energy, self._wheel_force,
+                    self._wheel_delta, vo.v, self.speed, wp.float64(dt)],
+            outputs=[vo.energy, vo.wheel_force, vo.wheel_delta],
+            device=self.device)
+
+    def stable_dt(self, model) -> float:
+        """Largest stable step [s] of the vehicle and its contacts (before the solver's safety
+        factor): 2/ω_max of the vehicle with every contact a linear spring of the Hertz stiffness
+        at :data:`CONTACT_LOAD_FACTOR` × its static load (wheels on a rigid rail); 2/ω of each
+        contact spring between its wheel and the lightest rail-top node of its rail; and
+        2m/c for each DOF's own dashpot (the lagged damping's limit)."""
+        s = self.system
+        P = np.maximum(self.static_loads, 1.0) * CONTACT_LOAD_FACTOR
+        k_h = 1.5 * np.cbrt(P) / s.hertz_g
+        K = s.stiffness.copy()
+        np.add.at(K[np.diag_indices_from(K)], s.wheel_dof, k_h)
+        minv = 1.0 / np.sqrt(s.mass)
+        omega2 = np.linalg.eigvalsh(minv[:, None] * K * minv[None, :]).max()
+        mass = model.host["node_mass"]
+        for c in range(s.contact_count):
+            m_node = mass[self.rails[s.wheel_rail[c]].node].min()
+            omega2 = max(omega2, k_h[c] * (1.0 / s.mass[s.wheel_dof[c]] + 1.0 / m_node))
+        dt = 2.0 / math.sqrt(omega2)
+        cd = np.diag(s.damping)
+        if np.any(cd > 0):
+            dt = min(dt, float(np.min(2.0 * s.mass[cd > 0] / cd[cd > 0])))
+        return dt
+
+    def energies(self, state) -> dict[str, float]:
+        """Vehicle energies at the state's previous step [J] (see the module docstring)."""
+        e = state.extensions[self.name].energy.numpy()
+        stored = float(e[1] + e[2])
+        work = float(e[4] + e[5])
+        return {
+            "kinetic": float(e[0]), "strain": stored, "dissipated_vehicle_dampers": float(e[3]),
+            "external_work": work,
+            "vehicle_kinetic": float(e[0]), "vehicle_strain": float(e[1]),
+            "vehicle_hertz": float(e[2]), "vehicle_gravity_work": float(e[4]),
+            "vehicle_irregularity_work": float(e[5]),
+        }
+
+    # -- preload --------------------------------------------------------------------------------
+    def rail_loads(self, loads, x_lead=None) -> np.ndarray:
+        """Nodal loads [N] (shape [node_count, 3]) of contact loads ``loads`` [N] (shape [c])
+        standing at ``x_lead``: −P in z plus μ·P·t, with the kernel's weights; none for a contact
+        beyond its rail's line."""
+        s = self.system
+        n = int(max(ln.node.max() for ln in self.rails)) + 1
+        out = np.zeros((n, 3))
+        t = np.asarray(self.tangent_dir)
+        for c, xc in enumerate(self.wheel_x(x_lead)):
+            f = s.friction * loads[c] * t + np.array([0.0, 0.0, -loads[c]])
+            nodes, w = self.rails[s.wheel_rail[c]].contact_weights(xc, self.patch_length)
+            np.add.at(out, nodes, w[:, None] * f[None, :])
+        return out
+
+    def rail_height(self, node_u, x_lead=None) -> np.ndarray:
+        """Rail-top height under each contact [m]: u_z interpolated on its line (patch-averaged
+        if ``patch_length`` > 0; 0 beyond the line) plus the irregularity there; ``node_u`` [m]
+        shape [N, 3]."""
+        s = self.system
+        xs = self.wheel_x(x_lead)
+        uz = np.asarray(node_u, dtype=np.float64)[:, 2]
+        z = np.zeros(s.contact_count)
+        for c in range(s.contact_count):
+            nodes, w = self.rails[s.wheel_rail[c]].contact_weights(xs[c], self.patch_length)
+            z[c] = np.dot(w, uz[nodes])
+        return z + self.irregularity_at(xs)
+
+    def preload(self, solver, state, control, *, tol: float = 1e-7, max_iterations: int = 6,
+                load_rtol: float = 1e-9, static_method: str = "auto") -> dict:
+        """Gravity preload: the track under its self-weight and the standing vehicle, in static
+        equilibrium, written into ``state`` (at rest; vehicle DOFs, wheel forces and work
+        counters reset; time unchanged).
+
+        1. u_g: the fully relaxed static solve (``dt = inf``) of the track under ``control``'s
+           gravity alone; kept as :attr:`node_u_reference` (what
+           :meth:`train_induced_displacement` subtracts).
+        2. Fixed point: contact loads P_c as nodal forces at the wheel positions (the kernel's
+           distribution, tangential part included) → static solve → rail-top heights under the
+           wheels (deflection + irregularity) → :func:`static_on_rail` (vehicle at rest with
+           exact Hertz compressions G·P_c^(2/3)) → new P_c. A statically determinate vehicle
+           (the half vehicle, or a full one on symmetric rails) has loads independent of the
+           rail heights, so it stops after one solve; otherwise until the loads change by less
+           than ``load_rtol`` (relative).
+
+        The first explicit step then sees the same contact forces (compressions exact up to the
+        float32 rounding of u) and the same track loads as the static solve: the run starts in
+        equilibrium. Returns {iterations, loads, rail_z, delta, solves}."""
+        model = solver.model
+        u_g = _self_weight(solver, state, control, tol, static_method)
+        self.node_u_reference = u_g
+        s = self.system
+        loads = self.static_loads.copy()
+        tmp = model.state(track_energy=False)
+        _reset_track(state, u_g)
+        solves = []
+        for it in range(1, max_iterations + 1):
+            extra = np.zeros((model.node_count, 3))
+            rl = self.rail_loads(loads)
+            extra[: rl.shape[0]] = rl
+            solves.append(solve_static_with_loads(solver, state, tmp, control, extra, tol=tol,
+                                                  method=static_method))
+            u = tmp.node_u.numpy().astype(np.float64)
+            rail_z = self.rail_height(u)
+            q, new_loads = static_on_rail(s, rail_z)
+            change = np.max(np.abs(new_loads - loads)) / np.max(loads)
+            loads = new_loads
+            if change <= load_rtol:
+                break
+            # the track solve saw the previous loads: iterate
+        _reset_track(state, u)
+        vs = state.extensions[self.name]
+        delta = rail_z - q[s.wheel_dof]
+        vs.q.assign(q)
+        vs.v.zero_()
+        vs.x.assign(np.array([self.x_lead]))
+        vs.wheel_force.assign(hertz_force(delta, s.hertz_g))
+        vs.wheel_delta.assign(delta)
+        vs.energy.zero_()
+        self.preload_info = dict(iterations=it, loads=loads, rail_z=rail_z, delta=delta,
+                                 solves=solves, compression=hertz_compression(loads, s.hertz_g))
+        return self.preload_info
+
+    def train_induced_displacement(self, state) -> np.ndarray:
+        """u − u(track self-weight) [m], shape [N, 3]: the part a field measurement sees (the
+        static wheel deflection included). Needs :meth:`preload` first."""
+        if self.node_u_reference is None:
+            raise ValueError("train_induced_displacement: call preload() first")
+        return state.node_u.numpy().astype(np.float64) - self.node_u_reference
+
+
+# -- a moving constant load -----------------------------------------------------------------------
+class MovingLoad:
+    """A constant force moving along rail-top line(s): a verification load (the Winkler beam
+    under a moving constant load), registered like the vehicle.
+
+    ``lines`` share the load by ``weights`` (e.g. the two y = ±11 mm lines of the box rail, ½
+    each); ``force`` [N] (3,) total, e.g. (0, 0, −P). Position x(t) = ``x0`` until t = 0, then
+    speeding up as (1 − cos(πt/T))/2 over ``ramp_time`` T [s] to ``speed`` [m/s]
+    (``moving_load_position``): a gradual start keeps the track's transient small. The force
+    goes into ``node_f_ext`` (counted as external work). No per-step state: the position is a
+    function of ``state.time``."""
+
+    def __init__(self, lines, force, *, x0: float, speed: float, ramp_time: float = 0.0,
+                 weights=None, device="cpu"):
+        lines = [lines] if isinstance(lines, RailTopLine) else list(lines)
+        w = np.full(len(lines), 1.0 / len(lines)) if weights is None else np.asarray(weights, float)
+        self.lines, self.weights = lines, w
+        self.force = np.asarray(force, dtype=float).reshape(3)
+        self.x0, self.speed, self.ramp_time = float(x0), float(speed), float(ramp_time)
+        self.device = wp.get_device(device)
+        self.line_x, self.line_node, self.line_start = _line_arrays(lines, self.device)
+        self.line_force = wp.array((w[:, None] * self.force[None, :]).astype(np.float32),
+                                   dtype=wp.vec3, device=self.device)
+        self.node_u_reference = None
+
+    @classmethod
+    def attach(cls, model, lines, force, *, name: str = "moving_load", **kwargs):
+        ext = cls(lines, force, device=model.device, **kwargs)
+        model.extensions[name] = ext
+        return ext
+
+    def position(self, t):
+        """x(t) [m] (host twin of the kernel)."""
+        t = np.asarray(t, dtype=float)
+        T, v = self.ramp_time, self.speed
+        if T <= 0.0:
+            return self.x0 + v * t
+        return np.where(t < T, self.x0 + 0.5 * v * (t - T / math.pi * np.sin(math.pi * t / T)),
+                        self.x0 + v * (t - 0.5 * T))
+
+    def init_state(self, state) -> None:
+        pass
+
+    def eval_forces(self, model, state_in, control, dt, node_f, node_f_ext) -> None:
+        wp.launch(apply_moving_load, dim=len(self.lines),
+                  inputs=[self.line_x, self.line_node, self.line_start, self.line_force,
+                          wp.float64(self.x0), wp.float64(self.speed),
+                          wp.float64(self.ramp_time), state_in.time],
+                  outputs=[node_f_ext], device=self.device)
+
+    def advance(self, model, state_in, state_out, control, dt) -> None:
+        pass
+
+    def node_loads(self, node_count: int, t: float = 0.0) -> np.ndarray:
+        """Nodal loads [N] (shape [node_count, 3]) at time ``t`` [s] (host)."""
+        out = np.zeros((node_count, 3))
+        x = float(self.position(t))
+        for ln, w in zip(self.lines, self.weights):
+            _scatter_line_load(out, ln, x, w * self.force)
+        return out
+
+    def preload(self, solver, state, control, *, tol: float = 1e-7,
+                static_method: str = "auto") -> dict:
+        """Static equilibrium under self-weight and the load standing at ``x0`` into ``state``
+        (at rest, counters cleared); the self-weight-only field is :attr:`node_u_reference`.
+        ``state.time`` must be 0 (the load's clock)."""
+        model = solver.model
+        self.node_u_reference = _self_weight(solver, state, control, tol, static_method)
+        tmp = model.state(track_energy=False)
+        _reset_track(state, self.node_u_reference)
+        info = solve_static_with_loads(solver, state, tmp, control,
+                                       self.node_loads(model.node_count, 0.0), tol=tol,
+                                       method=static_method)
+        _reset_track(state, tmp.node_u.numpy())
+        return info
+
+    def train_induced_displacement(self, state) -> np.ndarray:
+        """u − u(self-weight) [m], shape [N, 3]."""
+        if self.node_u_reference is None:
+            raise ValueError("train_induced_displacement: call preload() first")
+        return state.node_u.numpy().astype(np.float64) - self.node_u_reference
+
+
+# -- host-side CG for CPU devices -----------------------------------------------------------------
+def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, tol: float = 1e-7,
+                      maxiter: int | None = None) -> dict:
+    """The fully relaxed (dt = inf) static solve of ``ExplicitSolver.solve_static``, with the
+    vector algebra of the Jacobi-preconditioned CG in numpy (float64) and the operator on the
+    solver's own kernels; extra nodal loads ``node_loads`` [N] ([node_count, 3]).
+
+    Work-around for CPU devices: ``warp.optim.linear.cg`` reduces its dot products with tile
+    kernels that cost ~30 ms per call on the CPU (Warp 1.19), 30× the operator, so a rail solve
+    of ~4000 iterations took minutes. Same equations, same preconditioner
+    (``solver._jacobi_inverse``), same stopping rule (relative residual ``tol``)."""
+    from . import solver as solver_mod
+    from .kernels import hex8 as k_hex8
+
+    model = solver.model
+    d = model.device
+    N = model.node_count
+    if model.prony_history_count:
+        raise NotImplementedError("host_static_solve: viscoelastic (Prony) models: use "
+                                  "solver.solve_static")
+    hg_mode = k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous" else solver.hourglass_mode
+    hg = solver.hourglass_coefficients(False)
+    empty = dict(v2=wp.zeros(0, dtype=wp.vec2, device=d), v3d=wp.zeros(0, dtype=wp.vec3d, device=d),
+                 v2d=wp.zeros(0, dtype=wp.vec2d, device=d), v6=wp.zeros(0, dtype=k_hex8.vec6, device=d),
+                 v3=wp.zeros(0, dtype=wp.vec3, device=d))
+    prony = wp.zeros(0, dtype=k_hex8.vec6, device=d)
+    x_dev = wp.zeros(N, dtype=wp.vec3, device=d)
+    zero = wp.zeros(N, dtype=wp.vec3, device=d)
+    out = wp.zeros(N, dtype=wp.vec3, device=d)
+    free = model.host["node_free"]
+
+    def neg_internal(u_np=None, u_dev=None):
+        """Σ of the (negative) internal forces at u: −K u [N], masked to the free DOFs."""
+        if u_dev is None:
+            x_dev.assign(u_np.astype(np.float32))
+            u_dev = x_dev
+        out.zero_()
+        solver_mod.eval_hex8_forces(model, hg_mode, hg, u_dev, zero, prony, empty["v3d"], math.inf,
+                                    1.0, 0.0, 0.0, 0, prony, empty["v2"], empty["v3d"], empty["v6"],
+                                    out)
+        solver_mod.eval_connector_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v3"],
+                                         empty["v2d"], out)
+        solver_mod.eval_absorbing_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v2d"], out)
+        return out.numpy().astype(np.float64) * free
+
+    f_ext = np.zeros((N, 3))
+    if model.load_count:
+        solver.node_f_ext.zero_()
+        solver_mod.apply_nodal_loads(model, state_in.time, solver.node_f_ext)
+        f_ext += solver.node_f_ext.numpy()
+        solver.node_f_ext.zero_()  # the explicit step expects cleared force buffers
+    f_ext += model.node_f_const.numpy() + model.host["node_mass"][:, None] * np.asarray(control.gravity)[None, :]
+    if node_loads is not None:
+        f_ext += np.asarray(node_loads)
+    u0 = state_in.node_u.numpy().astype(np.float64)
+    r = (neg_internal(u_dev=state_in.node_u) + f_ext) * free
+    dinv = solver._jacobi_inverse().numpy().astype(np.float64)
+    b_norm = np.linalg.norm(r)
+    atol = tol * max(b_norm, 1e-300)
+    du = np.zeros((N, 3))
+    z = dinv * r
+    p = z.copy()
+    rz = np.vdot(r, z)
+    it = 0
+    maxiter = maxiter or 20 * N
+    res = b_norm
+    while res > atol and it < maxiter:
+        Ap = -neg_internal(p)
+        alpha = rz / np.vdot(p, Ap)
+        du += alpha * p
+        r -= alpha * Ap
+        res = np.linalg.norm(r)
+        z = dinv * r
+        rz_new = np.vdot(r, z)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+        it += 1
+    state_out.time.assign(state_in.time.numpy())
+    state_out.node_u.assign((u0 + du).astype(np.float32))
+    state_out.node_v.zero_()
+    return {"iterations": it, "residual": float(res), "tolerance": float(atol)}
