@@ -341,3 +341,11 @@ def test_short_explicit_run(device):
     u = s0.node_u.numpy()
     assert np.all(np.isfinite(u))
     assert u[info.rails[0].nodes, 2].mean() < 0
+
+
+def test_default_ca_mortar_from_viscoelastic():
+    """Without explicit Prony terms the CA mortar comes from warptrack.viscoelastic at 20 °C."""
+    visco = pytest.importorskip("warptrack.viscoelastic")
+    series = visco.ca_mortar_prony(20.0)
+    m = track_materials(20.0).ca_mortar
+    assert m.youngs_modulus == series.youngs_modulus and m.prony_tau == tuple(series.tau)
