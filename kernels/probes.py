@@ -67,3 +67,19 @@ def check_finite(node_u: wp.array(dtype=wp.vec3), bad_node: wp.array(dtype=wp.in
     u = node_u[i]
     if not (wp.isfinite(u[0]) and wp.isfinite(u[1]) and wp.isfinite(u[2])):
         bad_node[0] = i
+
+
+@wp.kernel
+def record_values(
+    # State in:
+    values: wp.array(dtype=wp.float64),
+    column: int,
+    record_count: wp.array(dtype=wp.int32),
+    # State out:
+    history: wp.array2d(dtype=wp.float64),
+):
+    """Copy ``values`` into the current row of ``history`` from ``column`` on (one thread each)."""
+    k = wp.tid()
+    row = record_count[0]
+    if row < history.shape[0]:
+        history[row, column + k] = values[k]

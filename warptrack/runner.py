@@ -67,14 +67,19 @@ class ProbeSet:
 
 
 class Recorder:
-    """Device history buffer [rows, columns] filled by :func:`record_probes` without host sync."""
+    """Device history buffer [rows, columns] filled by :func:`record_probes` without host sync.
 
-    def __init__(self, model, probes: ProbeSet, rows: int, extra: wp.array | None = None):
+    ``extras``: (names, getter) pairs; ``getter(state)`` returns a float64 device array of
+    len(names) values of that state (e.g. the vehicle's wheel forces), appended to each row."""
+
+    def __init__(self, model, probes: ProbeSet, rows: int, extras=()):
         d = model.device
         self.model = model
         self.probes = probes
-        self.extra = extra if extra is not None else wp.zeros(0, dtype=wp.float64, device=d)
-        self.history = wp.zeros((rows, len(probes.columns)), dtype=wp.float64, device=d)
+        self.extras = list(extras)
+        self._empty = wp.zeros(0, dtype=wp.float64, device=d)
+        self.columns = probes.columns + [n for names, _ in self.extras for n in names]
+        self.history = wp.zeros((rows, len(self.columns)), dtype=wp.float64, device=d)
         self.count = wp.zeros(1, dtype=wp.int32, device=d)
 
         def ints(a):
@@ -90,8 +95,13 @@ class Recorder:
         wp.launch(k_probes.record_probes, dim=1,
                   inputs=[self._node, self._dof, self._hex, self._comp, self._con, state.time,
                           state.node_u, state.node_v, state.hex_stress, state.connector_force,
-                          self.extra, self.count],
+                          self._empty, self.count],
                   outputs=[self.history], device=self.model.device)
+        col = len(self.probes.columns)
+        for names, getter in self.extras:
+            wp.launch(k_probes.record_values, dim=len(names), inputs=[getter(state), col, self.count],
+                      outputs=[self.history], device=self.model.device)
+            col += len(names)
         wp.launch(k_probes.advance_counter, dim=1, inputs=[self.count], device=self.model.device)
 
     def to_numpy(self) -> np.ndarray:
@@ -223,3 +233,127 @@ def write_summary(out: Path, summary: dict) -> None:
     (out / "summary.json").write_text(json.dumps(
         {k: ({kk: clean(vv) for kk, vv in v.items()} if isinstance(v, dict) else clean(v))
          for k, v in summary.items()}, indent=2, default=str))
+
+
+def _energy_sampler(solver):
+    """Energy health check and record: returns (check(state) -> message | None, samples list)."""
+    samples = []
+
+    def check(state):
+        e = solver.energies(state)
+        samples.append(e)
+        if not all(math.isfinite(v) for v in e.values()):
+            return "non-finite energy " + ", ".join(k for k, v in e.items() if not math.isfinite(v))
+        base = samples[0]
+        work = abs(e["external_work"] - base["external_work"]) + abs(base["strain"]) + abs(base["kinetic"]) + 1.0
+        if e["kinetic"] > 100.0 * work:
+            return f"kinetic energy {e['kinetic']:.3g} J exceeds 100 x the energy supplied ({work:.3g} J)"
+        return None
+
+    return check, samples
+
+
+def energy_report(samples: list[dict]) -> dict:
+    """Energy balance of the run from the sampled accounts (changes since the first sample)."""
+    if len(samples) < 2:
+        return {}
+    base = samples[0]
+    d = [{k: v - base[k] for k, v in e.items()} for e in samples]
+    internal = max(max(abs(x["strain"]) for x in d), 1e-30)
+    hourglass = max(abs(x["hourglass"]) for x in d)
+    scale = max(max(abs(x["external_work"]) for x in d), internal, 1e-30)
+    return {
+        "hourglass_to_internal": hourglass / internal,
+        "balance_error_to_work": max(abs(x["balance"]) for x in d) / scale,
+        "samples": len(samples),
+        "final": {k: float(v) for k, v in samples[-1].items()},
+    }
+
+
+def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = False, progress: bool = False,
+             echo=print) -> dict:
+    """Run one case into ``out_dir``; returns the summary (also written to summary.json).
+
+    Writes summary.json (maxima, model size, dt, steps, wall time, energy balance), histories.csv
+    and .npz, case.toml (the resolved case), model.npz (mesh for the exporters), plots, and a
+    checkpoint if the run stops early. Never raises for a failed run: ``status``/``error`` say why.
+    """
+    from . import scenario as sc_mod
+
+    out = Path(out_dir)
+    check_output_dir(out, overwrite, resume)
+    if overwrite and not resume:
+        for name in ("summary.json", "checkpoint.npz"):
+            (out / name).unlink(missing_ok=True)
+    wp.init()
+    t_start = time.perf_counter()
+    sc = sc_mod.build_scenario(case)
+    model = sc.model
+    write_case(out, case)
+    try:
+        from .io.results import save_model
+
+        save_model(out / "model.npz", model)
+    except Exception as exc:  # exporters are optional for a run
+        echo(f"note: model.npz not written ({exc})")
+    mem = model.memory_bytes()
+    echo(f"warptrack run: {model.hex_count} hexahedra, {model.node_count} nodes, "
+         f"{model.connector_count} connectors, {model.face_count} absorbing faces; dt = {sc.dt:.3e} s, "
+         f"{sc.steps} steps ({sc.steps * sc.dt:.3f} s simulated); device {model.device}; "
+         f"model {mem / 2**20:.1f} MiB")
+    a = model.state(record_stress=True)
+    b = model.state(record_stress=True)
+    rows_cap = sc.steps // case.record_every + 2
+    recorder = Recorder(model, sc.probes, rows_cap, sc.extras)
+    start_step = 0
+    t0 = time.perf_counter()
+    pre = sc_mod.preload(sc, a)
+    t_preload = time.perf_counter() - t0
+    u_ref = sc.vehicle.node_u_reference
+    if resume and (out / "checkpoint.npz").exists():
+        start_step, saved, hist = load_checkpoint(out / "checkpoint.npz")
+        a.load_numpy(saved)
+        recorder.restore(hist)
+        echo(f"resuming at step {start_step}")
+    b.assign(a)
+    check, samples = _energy_sampler(sc.solver)
+    check(a)
+    # compile before timing: one step on copies
+    t0 = time.perf_counter()
+    c, d = model.state(record_stress=True), model.state(record_stress=True)
+    c.assign(a)
+    sc.solver.step(c, d, sc.control, sc.dt)
+    wp.synchronize_device(model.device)
+    t_compile = time.perf_counter() - t0
+    del c, d
+    loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
+                    case.checkpoint_every, start_step, progress, energy_check=check)
+    rows = recorder.to_numpy()
+    write_histories(out, recorder.columns, rows)
+    maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
+    energy = energy_report(samples)
+    summary = {
+        "status": loop["status"], "error": loop["error"],
+        **{k: maxima.get(k) for k in sc_mod.SUMMARY_KEYS},
+        "ca_mortar_profile": maxima.get("ca_mortar_profile"),
+        "elements": model.hex_count, "nodes": model.node_count, "connectors": model.connector_count,
+        "absorbing_faces": model.face_count, "element_classes": getattr(model, "class_count", None),
+        "dt_s": sc.dt, "steps": sc.steps, "steps_done": loop["steps_done"],
+        "simulated_s": loop["steps_done"] * sc.dt, "device": str(model.device),
+        "wall_time_s": time.perf_counter() - t_start, "build_s": sc.build_s, "preload_s": t_preload,
+        "compile_s": t_compile, "dynamic_run_s": loop["wall_s"],
+        "ms_per_step": 1e3 * loop["wall_s"] / max(1, loop["steps_done"] - start_step),
+        "energy": energy, "hourglass_to_internal": energy.get("hourglass_to_internal"),
+        "preload_wheel_loads_kN": [float(x) / 1e3 for x in np.atleast_1d(pre.get("loads", []))],
+        "case": case.to_toml_dict(),
+    }
+    write_summary(out, summary)
+    if loop["status"] == "completed":
+        (out / "checkpoint.npz").unlink(missing_ok=True)
+    try:
+        from .plots import plot_run
+
+        plot_run(out, recorder.columns, rows, summary, u_ref, sc)
+    except Exception as exc:  # a plot failure must not lose the run
+        echo(f"note: plots not written ({exc})")
+    return summary

@@ -1,0 +1,73 @@
+"""Plots of a run directory in the paper's figure styles (matplotlib imported inside)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def paper_table8() -> dict:
+    """Table 8 of the paper (shipped copy): quantities, paper, literature model, measured ranges."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # pragma: no cover
+        import tomli as tomllib
+    path = Path(__file__).parent / "data" / "paper_table8.toml"
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def plot_run(out, columns, rows, summary, u_ref, sc) -> None:
+    """Figure-10-style time histories at the probe and a Figure-11/Table-8-style comparison."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    col = {c: i for i, c in enumerate(columns)}
+    if len(rows) < 2:
+        return
+    t = rows[:, col["time"]]
+    p = sc.probe
+    panels = [
+        ("rail displacement [mm]", -1e3 * (rows[:, col["u:rail"]] - u_ref[p.rail_top_node, 2])),
+        ("slab displacement [mm]", -1e3 * (rows[:, col["u:slab"]] - u_ref[p.slab_top_node, 2])),
+        ("CA mortar displacement [mm]", -1e3 * (rows[:, col["u:ca_top"]] - u_ref[p.ca_top_node, 2])),
+        ("CA mortar stress [kPa]", -1e-3 * (rows[:, col["s:ca_mortar"]] - rows[0, col["s:ca_mortar"]])),
+        ("fastener force [kN]", 1e-3 * (sum(rows[:, col[c]] for c in columns if c.startswith("f:fastener_"))
+                                        - sum(rows[0, col[c]] for c in columns if c.startswith("f:fastener_")))),
+        ("wheel-rail force [kN]", 1e-3 * rows[:, [col[c] for c in columns if c.startswith("wheel_force_")]]),
+    ]
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    for ax, (label, y) in zip(axes.ravel(), panels):
+        ax.plot(t, y, lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"Probe: fastener {p.fastener} of slab {p.slab} (downward / compressive positive)")
+    fig.tight_layout()
+    fig.savefig(out / "figure10_histories.png", dpi=120)
+    plt.close(fig)
+
+    ref = paper_table8()
+    q = ref["quantities"]
+    ours = [summary.get(k) or math.nan for k in q]
+    fig, axes = plt.subplots(1, len(q), figsize=(13, 3.6))
+    for i, (ax, name) in enumerate(zip(axes, q)):
+        bars = [ours[i], ref["paper"][i], ref["literature_model"][i]]
+        ax.bar([0, 1, 2], bars, color=["tab:blue", "tab:orange", "tab:gray"])
+        for j, (lo, hi) in enumerate([(ref["measured_a_low"][i], ref["measured_a_high"][i]),
+                                      (ref["measured_b_low"][i], ref["measured_b_high"][i])]):
+            lo = 0.0 if (lo is None or (isinstance(lo, float) and math.isnan(lo))) else lo
+            ax.fill_between([-0.5, 2.5], [lo, lo], [hi, hi], alpha=0.15, color=["green", "purple"][j],
+                            label=["measured a", "measured b"][j])
+        ax.set_xticks([0, 1, 2], ["warptrack", "paper", "ref. [36]"], rotation=20)
+        ax.set_title(name, fontsize=9)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "figure11_table8.png", dpi=120)
+    plt.close(fig)

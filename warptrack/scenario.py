@@ -1,0 +1,195 @@
+"""The paper's scenario: a CRTS I track model, the 10-DOF vehicle at speed over a random
+irregularity, probes at the 4th fastener of the middle slab, and the post-processing of the
+histories into the maxima of Table 8.
+
+Conventions of the outputs (all train-induced, relative to the track under self-weight, as a
+field measurement sees them; downward displacement and compressive stress positive):
+
+- ``rail_displacement_mm``, ``slab_displacement_mm``, ``ca_mortar_displacement_mm``,
+  ``base_displacement_mm``: max of −Δu_z at the rail top, slab top, CA mortar top and base top
+  under the probe fastener [mm].
+- ``ca_mortar_compression_mm``: max of Δu_z(bottom) − Δu_z(top) of the CA mortar there [mm].
+- ``ca_mortar_stress_kPa``: max of −Δσ_zz of the CA mortar element under the fastener [kPa].
+- ``ca_mortar_acceleration_g``: max |a_z| of the CA mortar top [g], a = dv/dt at the record
+  interval, low-pass filtered at :data:`ACCELERATION_CUTOFF_HZ` (zero phase).
+- ``fastener_force_kN``: max vertical force of the probe fastener (sum over its node pairs) [kN].
+- ``wheel_rail_force_kN``: max wheel–rail contact force over all wheels [kN] (total, not relative).
+- ``car_body_acceleration_m_s2``: max |car-body vertical acceleration| [m/s²] (same filter).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .case import Case
+from .model import Control
+from .runner import ProbeSet
+from .solver import ExplicitSolver, SolverConfig
+
+#: accelerations are filtered at this frequency [Hz]: above the ~100 Hz the irregularity band
+#: excites at 350 km/h and the fastener-passing frequency (≤ 155 Hz), below the mesh's cut-off.
+ACCELERATION_CUTOFF_HZ = 500.0
+GRAVITY = 9.81
+#: the vehicle starts with its last wheelset this far from the model's first end [m]
+START_MARGIN = 6.0
+#: the run ends when the last wheelset is this far past the probe slab's far end [m]
+END_MARGIN = 2.0
+
+SUMMARY_KEYS = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_displacement_mm",
+                "ca_mortar_compression_mm", "ca_mortar_stress_kPa", "ca_mortar_acceleration_g",
+                "base_displacement_mm", "fastener_force_kN", "wheel_rail_force_kN",
+                "car_body_acceleration_m_s2")
+
+
+@dataclass
+class Scenario:
+    """A built case: model, solver, vehicle coupling, probes and the run's length."""
+
+    case: Case
+    model: object
+    info: object
+    solver: ExplicitSolver
+    control: Control
+    vehicle: object
+    probe: object
+    profile: object
+    probes: ProbeSet
+    extras: list
+    x_lead_start: float
+    x_lead_end: float
+    dt: float
+    steps: int
+    build_s: float = 0.0
+
+
+def build_scenario(case: Case) -> Scenario:
+    """Build the track model, attach the vehicle, define the probes and the run length."""
+    import time
+
+    from .coupling import RailTopLine, VehicleCoupling
+    from .irregularity import FraPsd, Profile
+    from .track.geometry import TrackGeometry
+    from .track.materials import track_materials
+    from .track.model import TrackOptions, build_track_model
+    from .track.probes import ca_mortar_profile, paper_probe
+    from .vehicle import VehicleParams, wheel_offsets
+
+    t0 = time.perf_counter()
+    geometry = TrackGeometry(slab_count=case.slabs)
+    materials = track_materials(case.temperature)
+    options = TrackOptions(half_model=case.model_width == "half",
+                           fastener_vertical_stiffness=case.fastener_stiffness,
+                           fastener_vertical_damping=case.fastener_damping)
+    model, info = build_track_model(geometry, materials, case.preset, case.device, options)
+    params = VehicleParams(form="half" if case.model_width == "half" else "full")
+    rails = [RailTopLine(x=np.asarray(r.x, float), node=np.asarray(r.nodes)) for r in info.rails]
+    offsets = wheel_offsets(params)
+    probe_slab = (case.slabs + 1) // 2
+    x_lead_start = START_MARGIN + float(offsets.max())
+    x_lead_end = float(geometry.slab_x1[probe_slab - 1]) + END_MARGIN + float(offsets.max())
+    x_lead_end = min(x_lead_end, geometry.length - START_MARGIN)
+    if case.duration > 0:
+        x_lead_end = x_lead_start + case.speed * case.duration
+    if case.irregularity_class == 0:
+        profiles = None
+    else:
+        length = geometry.length + 2 * 60.0
+        profile = Profile.random(FraPsd(track_class=case.irregularity_class), length=length, dx=0.05,
+                                 seed=case.seed, x0=-60.0)
+        profiles = [profile]
+    vehicle = VehicleCoupling.attach(model, params, rails, profiles, speed=0.0, x_lead=x_lead_start)
+    solver = ExplicitSolver(model, SolverConfig(hourglass=case.hourglass, safety_factor=case.safety_factor))
+    control = Control(gravity=(0.0, 0.0, -GRAVITY))
+
+    probe = paper_probe(model, info, slab=probe_slab, fastener=4)
+    profile = ca_mortar_profile(model, info, slab=probe_slab)
+    probes = ProbeSet()
+    for name, node in [("rail", probe.rail_top_node), ("slab", probe.slab_top_node),
+                       ("ca_top", probe.ca_top_node), ("ca_bottom", probe.ca_bottom_node),
+                       ("base", probe.base_top_node)]:
+        probes.add_node(name, node, 2)
+    probes.add_stress("ca_mortar", probe.ca_element, 2)
+    for i, c in enumerate(np.atleast_1d(probe.vertical_connectors)):
+        probes.add_connector(f"fastener_{i}", int(c))
+    for label, top, el in zip(profile.labels, profile.top_nodes, profile.elements):
+        key = label.replace(" ", "_")
+        probes.add_node(f"profile_{key}", int(top), 2)
+        probes.add_stress(f"profile_{key}", int(el), 2)
+    contacts = vehicle.system.contact_count
+    extras = [
+        ([f"wheel_force_{k}" for k in range(contacts)], lambda s: s.extensions["vehicle"].wheel_force),
+        (["car_body_z", "car_body_pitch"], lambda s: s.extensions["vehicle"].q),
+        (["car_body_vz", "car_body_vpitch"], lambda s: s.extensions["vehicle"].v),
+    ]
+    dt = solver.stable_dt()
+    steps = int(math.ceil((x_lead_end - x_lead_start) / case.speed / dt))
+    return Scenario(case=case, model=model, info=info, solver=solver, control=control, vehicle=vehicle,
+                    probe=probe, profile=profile, probes=probes, extras=extras, x_lead_start=x_lead_start,
+                    x_lead_end=x_lead_end, dt=dt, steps=steps, build_s=time.perf_counter() - t0)
+
+
+def preload(sc: Scenario, state) -> dict:
+    """Gravity preload of track and standing vehicle (static equilibrium), then set the speed."""
+    info = sc.vehicle.preload(sc.solver, state, sc.control)
+    sc.vehicle.set_speed(sc.case.speed)
+    return info
+
+
+def lowpass_derivative(t: np.ndarray, y: np.ndarray, cutoff_hz: float = ACCELERATION_CUTOFF_HZ) -> np.ndarray:
+    """dy/dt by central differences, low-pass filtered (4th-order Butterworth, zero phase)."""
+    from scipy.signal import butter, filtfilt
+
+    if len(t) < 16:
+        return np.gradient(y, t) if len(t) > 1 else np.zeros_like(y)
+    a = np.gradient(y, t)
+    fs = 1.0 / np.median(np.diff(t))
+    if cutoff_hz < 0.45 * fs:
+        b, c = butter(4, cutoff_hz / (0.5 * fs))
+        a = filtfilt(b, c, a)
+    return a
+
+
+def summarize(sc: Scenario, columns: list[str], rows: np.ndarray, u_ref: np.ndarray) -> dict:
+    """The maxima of Table 8 and Figures 10–19 from the recorded histories."""
+    col = {c: i for i, c in enumerate(columns)}
+    t = rows[:, col["time"]] if len(rows) else np.zeros(0)
+    p = sc.probe
+
+    def du(name, node):
+        return rows[:, col[f"u:{name}"]] - u_ref[node, 2]
+
+    out = {}
+    if len(rows) == 0:
+        return {k: math.nan for k in SUMMARY_KEYS}
+    out["rail_displacement_mm"] = 1e3 * float(np.max(-du("rail", p.rail_top_node)))
+    out["slab_displacement_mm"] = 1e3 * float(np.max(-du("slab", p.slab_top_node)))
+    out["ca_mortar_displacement_mm"] = 1e3 * float(np.max(-du("ca_top", p.ca_top_node)))
+    out["base_displacement_mm"] = 1e3 * float(np.max(-du("base", p.base_top_node)))
+    out["ca_mortar_compression_mm"] = 1e3 * float(np.max(du("ca_bottom", p.ca_bottom_node) - du("ca_top", p.ca_top_node)))
+    s0 = rows[0, col["s:ca_mortar"]]
+    out["ca_mortar_stress_kPa"] = 1e-3 * float(np.max(-(rows[:, col["s:ca_mortar"]] - s0)))
+    a_ca = lowpass_derivative(t, rows[:, col["v:ca_top"]])
+    out["ca_mortar_acceleration_g"] = float(np.max(np.abs(a_ca)) / GRAVITY)
+    fcols = [c for c in columns if c.startswith("f:fastener_")]
+    # connector force = k(u_slab − u_rail) + c Δv: positive when the rail is pressed down
+    f_fast = np.sum([rows[:, col[c]] for c in fcols], axis=0)
+    out["fastener_force_kN"] = 1e-3 * float(np.max(f_fast - f_fast[0]))
+    wcols = [c for c in columns if c.startswith("wheel_force_")]
+    out["wheel_rail_force_kN"] = 1e-3 * float(np.max(rows[:, [col[c] for c in wcols]]))
+    a_cb = lowpass_derivative(t, rows[:, col["car_body_vz"]])
+    out["car_body_acceleration_m_s2"] = float(np.max(np.abs(a_cb)))
+    # Figure 18: CA mortar displacement and stress from the slab centre to the slab end
+    prof = sc.profile
+    disp, stress = [], []
+    for label, top in zip(prof.labels, prof.top_nodes):
+        key = label.replace(" ", "_")
+        disp.append(1e3 * float(np.max(-(rows[:, col[f"u:profile_{key}"]] - u_ref[top, 2]))))
+        s = rows[:, col[f"s:profile_{key}"]]
+        stress.append(1e-3 * float(np.max(-(s - s[0]))))
+    out["ca_mortar_profile"] = {"labels": list(prof.labels),
+                                "x_from_centre_m": [float(v) for v in prof.distance_from_centre],
+                                "displacement_mm": disp, "stress_kPa": stress}
+    return out
