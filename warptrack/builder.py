@@ -381,6 +381,8 @@ class ModelBuilder:
             face_impedance=imp,
             face_spring=spr,
             hex_hourglass_stiffness=k_hg,
+            hex_hourglass_enhanced=hg_blocks,
             hex_hourglass_enhanced_diagonal=hg_diag,
+            face_normal=normal,
         )
         return model

@@ -327,14 +327,18 @@ class ExplicitSolver:
 
     # -- static / quasi-static ---------------------------------------------------------------
     def solve_static(self, state_in: State, state_out: State, control: Control, dt: float = math.inf,
-                     tol: float = 1e-7, maxiter: int | None = None) -> dict:
+                     tol: float = 1e-7, maxiter: int | None = None, method: str = "auto") -> dict:
         """Equilibrium at t_{n+1} = t_n + dt by matrix-free, Jacobi-preconditioned CG.
 
         ``dt`` [s] is the time increment of the viscoelastic (Prony) recursion: over it the strain
         varies linearly, so the step is implicit in time and unconditionally stable; ``dt = inf``
         gives the fully relaxed (long-term) equilibrium and leaves no Prony history. The system is
         linear (small strain), so one CG solve per increment is exact to ``tol`` (relative residual).
-        Velocities are zero in ``state_out``. Returns {iterations, residual, tolerance}.
+        ``method``: ``"cg"`` (matrix-free on the device), ``"direct"`` (the same operator assembled
+        on the host, :mod:`warptrack.static`, sparse LU: exact, for models up to a few 10⁵ DOFs;
+        the factorisation is cached per Δt) or ``"auto"`` (direct on CPU devices up to 6·10⁵
+        DOFs, CG otherwise). Velocities are zero in ``state_out``. Returns {iterations, residual,
+        tolerance, method}.
         """
         import warp.optim.linear as wpl
 
@@ -377,6 +381,45 @@ class ExplicitSolver:
                   inputs=[model.node_mass, model.node_free, model.node_f_const, self.node_f_ext,
                           wp.vec3(*control.gravity)],
                   outputs=[s["rhs"]], device=d)
+        if method == "auto":
+            method = "direct" if (d.is_cpu and 3 * N <= 600_000) else "cg"
+        if method not in ("cg", "direct"):
+            raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
+        if method == "direct":
+            x = self._direct_solve(s["rhs"].numpy().astype(np.float64).ravel(), dt)
+            s["du"].assign(x.reshape(-1, 3))
+            iters, resid, atol = 1, 0.0, 0.0
+        else:
+            iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
+        # new state: u + du, Prony history updated over the increment
+        wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u], device=d)
+        state_out.node_v.zero_()
+        if model.prony_history_count:
+            s["Ax"].zero_()
+            internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
+        self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
+        return {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol), "method": method}
+
+    def _direct_solve(self, rhs: np.ndarray, dt: float) -> np.ndarray:
+        from scipy.sparse.linalg import splu
+
+        from .static import assemble_stiffness
+
+        key = (dt, self.config.hourglass)
+        cache = getattr(self, "_lu_cache", None)
+        if cache is None or cache[0] != key:
+            hg = "stiffness" if self.config.hourglass == "viscous" else self.config.hourglass
+            K = assemble_stiffness(self.model, hg, dt)
+            free = np.flatnonzero(self.model.host["node_free"].ravel() > 0)
+            lu = splu(K[free][:, free].tocsc(), permc_spec="COLAMD")
+            self._lu_cache = cache = (key, free, lu)
+        _, free, lu = cache
+        x = np.zeros_like(rhs)
+        x[free] = lu.solve(rhs[free])
+        return x
+
+    def _cg_solve(self, wpl, matvec, s, N, tol, maxiter):
+        d = self.model.device
         diag = self._jacobi_inverse()
         A = wpl.LinearOperator(shape=(N, N), dtype=wp.vec3, device=d, matvec=matvec)
         Minv = wpl.LinearOperator(
@@ -386,16 +429,8 @@ class ExplicitSolver:
             ),
         )
         s["du"].zero_()
-        iters, resid, atol = wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=maxiter or 20 * N, M=Minv,
-                                    check_every=25, use_cuda_graph=False)
-        # new state: u + du, Prony history updated over the increment
-        wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u], device=d)
-        state_out.node_v.zero_()
-        if model.prony_history_count:
-            s["Ax"].zero_()
-            internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
-        self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
-        return {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol)}
+        return wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=maxiter or min(20 * N, 50_000), M=Minv,
+                      check_every=25, use_cuda_graph=d.is_cuda)
 
     def _jacobi_inverse(self) -> wp.array:
         """Inverse diagonal of the instantaneous stiffness (Jacobi preconditioner), cached."""

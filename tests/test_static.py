@@ -1,0 +1,85 @@
+"""The host-assembled stiffness (direct static solves) is the kernels' operator.
+
+Reference: the element kernel itself — K·u must equal the kernel's internal force −f(u) for a
+random field u, for each hourglass form and for a Prony material at a finite and an infinite
+increment (same linear operator; float32 kernel arithmetic against float64 assembly: 1e-5 of the
+largest force, ~100 float32 roundings). And the direct and CG solves agree to the CG tolerance.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warptrack import static as S
+from warptrack import verification as V
+from warptrack.builder import ModelBuilder
+from warptrack.materials import Material
+from warptrack.model import Control
+from warptrack.solver import ExplicitSolver, SolverConfig, eval_hex8_forces
+
+FLOAT32_OPERATOR_TOL = 1e-5
+#: CG is stopped at a relative residual of 1e-8 in float32: the solutions agree to ~1e-5
+CG_AGREEMENT_TOL = 1e-4
+
+
+def _kernel_force(solver, u, dt):
+    model = solver.model
+    a, b = model.state(track_energy=False), model.state(track_energy=False)
+    a.node_u.assign(u)
+    f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
+    mode = solver.hourglass_mode
+    eval_hex8_forces(model, mode, solver.hourglass_coefficients(False), a.node_u, a.node_u, a.hex_prony,
+                     solver._empty_vec3d, dt, 1.0, 0.0, 0.0, 0, b.hex_prony, solver._empty_vec2,
+                     solver._empty_vec3d, solver._empty_vec6, f)
+    return f.numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("hourglass", ["stiffness", "enhanced"])
+@pytest.mark.parametrize("dt", [math.inf, 0.05])
+def test_assembled_stiffness_is_the_kernel_operator(device, hourglass, dt):
+    b = ModelBuilder()
+    b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
+                            prony_g=(0.2, 0.3), prony_tau=(0.01, 1.0)))
+    b.add_material(Material(name="dev", density=1800.0, youngs_modulus=3e7, poisson=0.3,
+                            prony_g=(0.4,), prony_tau=(0.1,), relax="deviatoric"))
+    b.add_block("a", (0, 0, 0), (0.3, 0.2, 0.1), (3, 2, 1), 0)
+    b.add_block("b", (0, 0, 0.1), (0.3, 0.2, 0.1), (3, 2, 1), 1)
+    b.add_connector(0, -1, stiffness=1e6, axis=2)
+    b.add_absorbing_plane(2, 0.0, spring_normal=1e8, spring_tangential=5e7)
+    model = b.finalize(device)
+    solver = ExplicitSolver(model, SolverConfig(hourglass=hourglass))
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(model.node_count, 3)) * 1e-5
+    K = S.assemble_stiffness(model, hourglass, dt)
+    f = _kernel_force(solver, u, dt)
+    # the kernel call above covers elements only; add the springs' forces from the host matrix
+    # of springs alone to compare the element part exactly
+    Ku = K @ u.ravel()
+    K_el = S.assemble_stiffness(_without_springs(model), hourglass, dt)
+    np.testing.assert_allclose(K_el @ u.ravel(), -f.ravel(), rtol=0,
+                               atol=FLOAT32_OPERATOR_TOL * np.abs(f).max())
+    assert np.abs(Ku - K_el @ u.ravel()).max() > 0  # springs contribute
+
+
+def _without_springs(model):
+    class View:
+        pass
+
+    v = View()
+    v.__dict__.update(model.__dict__)
+    v.host = dict(model.host, connectors=np.zeros((0, 4)), connector_axis=np.zeros(0, int),
+                  face_nodes=np.zeros((0, 4), int))
+    return v
+
+
+def test_direct_and_cg_agree(device):
+    """Static cantilever: the direct solve and the matrix-free CG give the same tip deflection."""
+    model, solver, tip = V.cantilever((20, 2, 2), device)
+    s0, s1 = model.state(), model.state()
+    solver.solve_static(s0, s1, Control(), method="direct")
+    w_direct = s1.node_u.numpy()[tip, 2].mean()
+    solver.solve_static(s0, s1, Control(), method="cg", tol=1e-8)
+    w_cg = s1.node_u.numpy()[tip, 2].mean()
+    np.testing.assert_allclose(w_direct, w_cg, rtol=CG_AGREEMENT_TOL)
