@@ -35,8 +35,10 @@ class Case:
         irregularity_class: US FRA vertical profile class 1–6, or 0 for a smooth rail.
         seed: random seed of the irregularity sample.
         slabs: number of slabs of the model, ≥ 3 (odd, so that a middle slab exists).
-        duration: simulated time of the dynamic run [s] (0: until the last wheelset has passed
-            the probe slab by one slab length).
+        window: what the run covers: "bogie" (the leading wheelset starts 4 m before the probe
+            fastener, the run ends when the leading bogie is 3 m past it) or "full" (until the last
+            wheelset is 3 m past it: all four wheelsets and the car-body response).
+        duration: simulated time of the dynamic run [s] (0: given by ``window``).
         hourglass: hourglass control of the solver ("stiffness", "viscous", "enhanced").
         safety_factor: fraction of the stable time step, in (0, 1].
         device: Warp device ("cpu", "cuda", "cuda:0").
@@ -53,6 +55,7 @@ class Case:
     irregularity_class: int = 6
     seed: int = 1
     slabs: int = 21
+    window: str = "bogie"
     duration: float = 0.0
     hourglass: str = "stiffness"
     safety_factor: float = 0.9
@@ -80,6 +83,8 @@ class Case:
             bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
         if self.slabs < 3 or self.slabs % 2 == 0:
             bad("track.slabs", self.slabs, "odd integers >= 3")
+        if self.window not in ("bogie", "full"):
+            bad("run.window", self.window, "bogie | full")
         if self.duration < 0:
             bad("run.duration_s", self.duration, ">= 0 s")
         if self.hourglass not in ("stiffness", "viscous", "enhanced"):
@@ -114,6 +119,7 @@ _KEYS = [
     ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, lambda v: float(v) / 3.6),
     ("irregularity", "class", "irregularity_class", _ident, int),
     ("irregularity", "seed", "seed", _ident, int),
+    ("run", "window", "window", _ident, str),
     ("run", "duration_s", "duration", _ident, float),
     ("run", "device", "device", _ident, str),
     ("run", "record_every", "record_every", _ident, int),

@@ -33,10 +33,11 @@ from .solver import ExplicitSolver, SolverConfig
 #: excites at 350 km/h and the fastener-passing frequency (≤ 155 Hz), below the mesh's cut-off.
 ACCELERATION_CUTOFF_HZ = 500.0
 GRAVITY = 9.81
-#: the vehicle starts with its last wheelset this far from the model's first end [m]
-START_MARGIN = 6.0
-#: the run ends when the last wheelset is this far past the probe slab's far end [m]
-END_MARGIN = 2.0
+#: the leading wheelset starts this far before the probe fastener [m] (the static deflection
+#: under a wheel decays over ~1/β ≈ 0.8 m, so the probe starts unloaded)
+START_BEFORE_PROBE = 4.0
+#: the run ends when the last wheelset of the window is this far past the probe [m]
+END_AFTER_PROBE = 3.0
 
 SUMMARY_KEYS = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_displacement_mm",
                 "ca_mortar_compression_mm", "ca_mortar_stress_kPa", "ca_mortar_acceleration_g",
@@ -88,9 +89,11 @@ def build_scenario(case: Case) -> Scenario:
     rails = [RailTopLine(x=np.asarray(r.x, float), node=np.asarray(r.nodes)) for r in info.rails]
     offsets = wheel_offsets(params)
     probe_slab = (case.slabs + 1) // 2
-    x_lead_start = START_MARGIN + float(offsets.max())
-    x_lead_end = float(geometry.slab_x1[probe_slab - 1]) + END_MARGIN + float(offsets.max())
-    x_lead_end = min(x_lead_end, geometry.length - START_MARGIN)
+    probe = paper_probe(model, info, slab=probe_slab, fastener=4)
+    # wheelsets behind the model's first end meet a rigid rail (no load on the track)
+    last = float(offsets.max()) if case.window == "full" else 2.0 * params.half_wheelbase
+    x_lead_start = probe.x - START_BEFORE_PROBE
+    x_lead_end = min(probe.x + last + END_AFTER_PROBE, geometry.length - 1.0)
     if case.duration > 0:
         x_lead_end = x_lead_start + case.speed * case.duration
     if case.irregularity_class == 0:
@@ -104,7 +107,6 @@ def build_scenario(case: Case) -> Scenario:
     solver = ExplicitSolver(model, SolverConfig(hourglass=case.hourglass, safety_factor=case.safety_factor))
     control = Control(gravity=(0.0, 0.0, -GRAVITY))
 
-    probe = paper_probe(model, info, slab=probe_slab, fastener=4)
     profile = ca_mortar_profile(model, info, slab=probe_slab)
     probes = ProbeSet()
     for name, node in [("rail", probe.rail_top_node), ("slab", probe.slab_top_node),
