@@ -44,6 +44,10 @@ class Case:
         device: Warp device ("cpu", "cuda", "cuda:0").
         record_every: history sampling interval in steps, ≥ 1.
         checkpoint_every: checkpoint interval [s] of wall time, ≥ 0 (0: no checkpoints).
+        snapshot_every: mesh snapshot interval in steps for USD/VTK export, ≥ 0 (0: none); a
+            multiple of ``record_every`` is used.
+        usd: write a USD stage of the snapshots at the end (``snapshots.usd``).
+        usd_scale: displacement magnification of the USD stage [-], > 0.
     """
 
     preset: str = "coarse"
@@ -62,6 +66,9 @@ class Case:
     device: str = "cpu"
     record_every: int = 10
     checkpoint_every: float = 60.0
+    snapshot_every: int = 0
+    usd: bool = False
+    usd_scale: float = 1000.0
 
     def __post_init__(self):
         def bad(key, value, allowed):
@@ -95,6 +102,10 @@ class Case:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:
             bad("run.checkpoint_every_s", self.checkpoint_every, ">= 0 s")
+        if self.snapshot_every < 0:
+            bad("run.snapshot_every", self.snapshot_every, ">= 0 steps")
+        if not (self.usd_scale > 0):
+            bad("run.usd_scale", self.usd_scale, "> 0")
 
     def to_toml_dict(self) -> dict:
         """The case with boundary (unit-suffixed) names, as written to ``case.toml``."""
@@ -124,6 +135,9 @@ _KEYS = [
     ("run", "device", "device", _ident, str),
     ("run", "record_every", "record_every", _ident, int),
     ("run", "checkpoint_every_s", "checkpoint_every", _ident, float),
+    ("run", "snapshot_every", "snapshot_every", _ident, int),
+    ("run", "usd", "usd", _ident, bool),
+    ("run", "usd_scale", "usd_scale", _ident, float),
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
 ]

@@ -151,11 +151,12 @@ def load_checkpoint(path: Path):
 
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,
              record_every: int, out: Path, checkpoint_every: float, start_step: int = 0,
-             progress: bool = True, energy_check=None) -> dict:
+             progress: bool = True, energy_check=None, on_record=None) -> dict:
     """Step ``steps`` times from ``start_step``; returns {status, steps_done, wall_s, final state}.
 
     ``energy_check(state) -> str | None`` is called at each health check (about once a second of
-    wall time); a returned message stops the run as a runaway.
+    wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
+    after each probe record (snapshots).
     """
     model = solver.model
     bar = None
@@ -181,6 +182,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
                 a, b = b, a
             n += chunk
             recorder.record(a)
+            if on_record is not None:
+                on_record(a, n)
             now = time.perf_counter()
             if bar is not None:
                 bar.update(chunk)
@@ -326,9 +329,29 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     wp.synchronize_device(model.device)
     t_compile = time.perf_counter() - t0
     del c, d
+    snaps, on_record = None, None
+    every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
+    if every:
+        from .io.snapshots import SnapshotRecorder
+
+        every = max(case.record_every, (every // case.record_every) * case.record_every)
+        snaps = SnapshotRecorder(model, every=every, capacity=sc.steps // every + 2)
+        snaps.record(a)  # the first record sizes the stress buffer outside any graph capture
+
+        def on_record(state, n):
+            if n % every == 0:
+                snaps.record(state)
+
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
-                    case.checkpoint_every, start_step, progress, energy_check=check)
+                    case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record)
     rows = recorder.to_numpy()
+    if snaps is not None:
+        data = snaps.to_numpy()
+        data.save(out / "snapshots.npz")
+        if case.usd:
+            from .io.usd import write_usd
+
+            write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale)
     write_histories(out, recorder.columns, rows)
     maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
     energy = energy_report(samples)

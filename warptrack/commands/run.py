@@ -22,7 +22,8 @@ def register(sub):
                    help="override any case key (repeatable)")
     p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
-    p.add_argument("--usd", action="store_true", help="also write a USD stage of mesh snapshots")
+    p.add_argument("--usd", action="store_true", help="also write a USD stage of mesh snapshots "
+                   "(every run.snapshot_every steps; default ~200 snapshots)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -36,7 +37,7 @@ def run(args) -> int:
                        ("track.temperature_C", args.temperature_c),
                        ("track.fastener_stiffness_kN_per_mm", args.fastener_kN_per_mm),
                        ("irregularity.class", args.irregularity_class), ("irregularity.seed", args.seed),
-                       ("run.device", args.device)]:
+                       ("run.device", args.device), ("run.usd", True if args.usd else None)]:
         if value is not None:
             overrides[key] = value
     try:
