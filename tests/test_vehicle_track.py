@@ -200,12 +200,13 @@ def test_moving_load_on_chn60_rail_vs_winkler(device):
     (and ~8 % below the converged 3-D rail): it is checked as the stiff bound (the rail must
     not be stiffer than shear-free bending) and reported.
 
-    Set-up: 22 bays (13.8 m), ends fixed in x; preload with the load standing at x0 = 4.5 m;
-    the speed rises over T = 15 ms as (1 − cos πt/T)/2, then stays constant while the load
-    crosses 3 m (five bays). No pad damping (the reference is undamped). Measured: the largest
+    Set-up: 20 bays (12.6 m), ends fixed in x; preload with the load standing at x0 = 4.2 m
+    (static relative residual 1e-6); the speed rises over T = 15 ms as (1 − cos πt/T)/2, then
+    stays constant while the load crosses 2.6 m (four bays) to 4 m before the far end (the end
+    effect there is ~e^(−βx) ≈ 1 %). No pad damping (the reference is undamped). Measured: the largest
     neutral-axis deflection (web nodes at 80 mm, NA at 81 mm) over time at the nodes passed
     at full speed, relative to the preload without the load."""
-    rm = build_rail(bays=22, section="chn60", per_bay=12, pad_stiffness=PAD_K, device=device)
+    rm = build_rail(bays=20, section="chn60", per_bay=12, pad_stiffness=PAD_K, device=device)
     m = rm.model
     A, _, I = analytic.box_section_properties(analytic.CHN60_BOXES)
     E = 206e9
@@ -220,11 +221,12 @@ def test_moving_load_on_chn60_rail_vs_winkler(device):
     assert w_eb_discrete / (w_eb / amp) == pytest.approx(1.0056, abs=0.002)  # the 0.6 % above
     w_ref = _timoshenko_discrete_deflection(P, EI, GAs, PAD_K, FASTENER_PITCH) * amp
 
-    T, x0, x_end = 0.015, 4.5, 9.5
+    T, x0, x_end = 0.015, 4.2, 8.6
     load = MovingLoad.attach(m, rm.top_lines, (0.0, 0.0, -P), x0=x0, speed=v, ramp_time=T)
     sol = ExplicitSolver(m)
     a, b = m.state(), m.state()
-    load.preload(sol, a, Control())
+    info = load.preload(sol, a, Control(), tol=1e-6)
+    assert info["residual"] <= info["tolerance"]
     dt = sol.stable_dt()
     steps = int((T + (x_end - float(load.position(T))) / v) / dt)
     nodes = np.stack([ln.node for ln in rm.neutral_lines])
@@ -318,9 +320,11 @@ def test_moving_vehicle_on_smooth_rail(device):
 FRF_RTOL = 0.03
 """Brief's bound, as in test_vehicle_model.py: the Hertz cubic term < 0.2 % at these load swings;
 the sprung-mass start transient (ζω ≈ 4/s) decays to < 0.3 % of its ~0.07·a size after 1.5 s;
-central-difference phase error (ωΔt)² / 24 < 1e-6. Added by the FE rail: its compliance under
-the contact, k_H/k_rail < 1e-3 (the rail is 100× stiffer and heavier than steel, on a fixed
-base), and a ripple at the node-passing frequency v/Δx = 32 Hz that the fit at 10 Hz rejects."""
+central-difference phase error (ωΔt)²/24 < 1e-5 and the half-step lag of the damper force
+ωΔt/2 ≈ 3e-3 at Δt ≈ 9e-5 s. Added by the FE rail: its compliance under the contact,
+k_H/k_rail < 1e-3 (100× steel's modulus on a fixed base; 1000× its density, which only slows
+its waves so the explicit step is ~9e-5 s: its own lowest mode, ~c/4h ≈ 900 Hz, stays far above
+10 Hz), and a ripple at the node-passing frequency v/Δx = 32 Hz that the fit at 10 Hz rejects."""
 
 
 def _fit_harmonic(t, y, omega):
@@ -333,13 +337,13 @@ def _fit_harmonic(t, y, omega):
 def test_quarter_car_on_stiff_rail_vs_frf(device):
     """Quarter car (bogie + car share Mc/8 + Mt/4 over a half wheelset Mw/2, primary Kp, Cp)
     through the FE coupling on a very stiff rail (block 0.5 × 0.5 m, E = 100 × steel,
-    ρ = 100 × steel, base fixed) over r = a·cos(2πx/λ), a = 0.5 mm, λ = 1 m at v = 10 m/s
+    ρ = 1000 × steel, base fixed) over r = a·cos(2πx/λ), a = 0.5 mm, λ = 1 m at v = 10 m/s
     (10 Hz, between the 6.5 Hz sprung resonance and the wheel hop): steady-state sprung, wheel
     and contact-force amplitudes vs `quarter_car_frf` with the Hertz stiffness 1.5 P^(1/3)/G
     linearised at the static load, complex error within FRF_RTOL of each magnitude. The wheel
     starts at rest on a crest (where the steady wheel velocity is zero)."""
     ms, mu, a, lam, v, T = MC / 8 + MT / 4, MW / 2, 0.5e-3, 1.0, 10.0, 2.5
-    stiff = Material(name="stiff rail", density=7850.0 * 100, youngs_modulus=206e9 * 100,
+    stiff = Material(name="stiff rail", density=7850.0 * 1000, youngs_modulus=206e9 * 100,
                      poisson=0.3)
     rm = build_rail(bays=50, section="block", block=(0.5, 0.5, 2, 2), per_bay=2,
                     support="fixed", material=stiff, device=device)
@@ -378,15 +382,17 @@ def test_quarter_car_on_stiff_rail_vs_frf(device):
     assert np.all(rec[:, 4] > 0.0)  # stays in contact: the linearisation applies
 
 
-ENERGY_RTOL = 0.02
+ENERGY_RTOL = 0.01
 """Energy balance residual of track + vehicle over the dip, relative to the largest energy
-exchanged (max |ΔW_ext|: the gravity work of the falling wheel and the rail-surface work). The
-explicit scheme conserves a modified energy to O(Δt²); the lagged dampers (fasteners, primary
-suspension) and the stored-energy estimates at v_n = mean of half steps add O(ωΔt) on the
-dissipated part (~1 % for the Hertz mode, ω ≈ 1.5e3 rad/s... at Δt = 1e-5 s, ωΔt ≈ 0.015). The
-lift-off and landing are where a wrong contact energy (a Hertz potential with the wrong
-exponent, a missing rail reaction in the external work) would show as a jump of the order of the
-impact energy, i.e. ≥ 10 %."""
+exchanged (max |ΔW_ext|, ~600 J: gravity work of the falling wheel and the contact work on the
+moving rail top; the landing dissipates ~400 J in the pads). The explicit scheme conserves a
+modified energy to O(Δt²); the lagged dampers (pads, primary suspension) and the stored energies
+at v_n = mean of the half steps add O(ωΔt) on the dissipated part: ωΔt ≈ 0.015 for the wheel on
+its Hertz spring at Δt = 1e-5 s, i.e. ~1 % of the ~200 J the primary damper takes at most, a few
+J. Measured: < 1 J. A wrong contact energy shows as a jump of the order of the impact energy:
+without the contact point's motion along the dented rail in the external work the residual was
+~400 J (65 %), with the Hertz potential's exponent wrong by one it would be ~10 J per landing
+per 15 J stored."""
 
 
 def test_contact_loss_over_dip(device):

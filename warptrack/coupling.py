@@ -34,18 +34,23 @@ a device array (:meth:`VehicleCoupling.set_speed` writes it in place).
 Per-step arrays live in ``state.extensions[name]`` (a :class:`VehicleState`): ``q`` [m, rad]
 (10), ``v`` (v_{n−1/2}), ``x`` (leading wheelset [m], 1), ``wheel_force`` [N] and
 ``wheel_delta`` [m] (contacts), ``energy`` [J] (6: kinetic, suspension strain, Hertz energy,
-damper dissipation, gravity work, irregularity work). ``State.arrays()`` and checkpoints pick
-them up.
+damper dissipation, gravity work, contact work on the moving rail top). ``State.arrays()`` and
+checkpoints pick them up.
 
 Energy account (added to :meth:`ExplicitSolver.energies`)
 ---------------------------------------------------------
-Power balance of the coupled system: the Hertz force does work −q·u̇_rail on the track (counted by
-the track's integrator as external work), +q·ż_w on the wheel, and stores q·δ̇ in the contact,
-δ = u_rail + r − z_w; these cancel except for q·ṙ, the work of the rail-top profile moving under
-the wheel (ṙ = speed·dr/dx). So the coupling reports: ``kinetic`` += ½ vᵀMv, ``strain`` +=
+Seen from the vehicle, the rail top under contact c is a moving support of height s_c(t) =
+Σ w_i(x_c(t)) u_i(t) + r(x_c(t)) (its weights move with the wheel), and δ = s − z_w. The vehicle
+with its Hertz springs then obeys d(E_vehicle + H)/dt = f_g·v + Σ q_c ṡ_c: the contact force
+works on the support's motion. The track's integrator counts the rail's side, −q·Σ w_i u̇_i, as
+external work of its node loads. So the coupling reports ``kinetic`` += ½ vᵀMv, ``strain`` +=
 ½ qᵀKq + Σ (2/5)·q·δ (Hertz potential (2/5)G^(−3/2)δ^(5/2)), ``dissipated_vehicle_dampers`` =
-∫ vᵀCv dt, ``external_work`` += ∫ f_gravity·v dt + ∫ Σ q ṙ dt; and the same split under
-``vehicle_*`` keys for reading (those are not summed into the balance). The stored energies are
+∫ vᵀCv dt and ``external_work`` += ∫ f_g·v dt + ∫ Σ q ṡ dt. In the sum the rail's moving part
+q·Σ w_i u̇_i cancels the integrator's count (same loads, same v_n), and what is left is the
+work done by moving the contact point along the surface, q·V·∂s/∂x: over the irregularity, and
+over the deflected rail (rolling resistance of a lagging bowl; large where a landing wheel dents
+the rail). The same split is under ``vehicle_*`` keys for reading (not summed into the
+balance). The friction load μq·t on the rail is plain external work of the track. The stored energies are
 absolute (from the zero configuration) while the work counters start at the preload, so the
 balance carries a constant offset (the preload's stored energy): use its change.
 
@@ -89,7 +94,7 @@ PI64 = wp.constant(wp.float64(math.pi))
 
 ENERGY_COUNT = 6
 """Entries of ``VehicleState.energy``: kinetic, suspension strain, Hertz, damper dissipation,
-gravity work, irregularity work [J]."""
+gravity work, contact work on the moving rail top [J]."""
 
 CONTACT_LOAD_FACTOR = 4.0
 """Largest contact load, in static loads, assumed by :meth:`VehicleCoupling.stable_dt` for the
@@ -301,6 +306,43 @@ def _reset_track(state, u):
 
 
 # -- kernels --------------------------------------------------------------------------------------
+@wp.func
+def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
+    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L, N_b = (s − xa)/L."""
+    L = xb - xa
+    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
+    return (s1 - s0) - ib, ib
+
+
+@wp.func
+def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
+                    patch_length: wp.float64):
+    """Rail-top u_z [m] at x on the line [lo, hi): linear interpolation (``patch_length`` 0) or
+    its mean over [x − h/2, x + h/2] (the part beyond the line counts as a rigid rail, 0)."""
+    z = wp.float64(0.0)
+    if patch_length <= wp.float64(0.0):
+        seg = find_segment(rail_top_x, lo, hi, x)
+        if seg >= 0:
+            w = (x - rail_top_x[seg]) / (rail_top_x[seg + 1] - rail_top_x[seg])
+            z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
+                 + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
+        return z
+    a = wp.max(x - wp.float64(0.5) * patch_length, rail_top_x[lo])
+    b = wp.min(x + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
+    seg_a = find_segment(rail_top_x, lo, hi, a)
+    seg_b = find_segment(rail_top_x, lo, hi, b)
+    if b > a and seg_a >= 0 and seg_b >= 0:
+        for i in range(seg_a, seg_b + 1):
+            s0 = wp.max(a, rail_top_x[i])
+            s1 = wp.min(b, rail_top_x[i + 1])
+            if s1 > s0:
+                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
+                z += (ia * wp.float64(node_u[rail_top_node[i]][2])
+                      + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
+    return z
+
+
 @wp.kernel
 def accumulate_vehicle_energy(
     # Model:
@@ -310,10 +352,17 @@ def accumulate_vehicle_energy(
     vehicle_gravity_force: wp.array(dtype=wp.float64),
     wheel_offset: wp.array(dtype=wp.float64),
     wheel_rail: wp.array(dtype=wp.int32),
+    rail_top_x: wp.array(dtype=wp.float64),
+    rail_top_node: wp.array(dtype=wp.int32),
+    rail_top_start: wp.array(dtype=wp.int32),
+    patch_length: wp.float64,
     irregularity_x0: wp.float64,
     irregularity_dx: wp.float64,
     irregularity_values: wp.array2d(dtype=wp.float64),
     # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    node_v_next: wp.array(dtype=wp.vec3),
     vehicle_q_in: wp.array(dtype=wp.float64),
     vehicle_v_in: wp.array(dtype=wp.float64),
     vehicle_x_in: wp.array(dtype=wp.float64),
@@ -331,9 +380,11 @@ def accumulate_vehicle_energy(
 ):
     """Vehicle energies at t_n (launch with dim 1): kinetic ½ Σ m v_n² with v_n the mean of the
     half-step velocities, suspension strain ½ qᵀKq, Hertz (2/5)·q·δ; and the increments over the
-    step of the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and irregularity
-    work Σ q_c [r(x_c + sΔt/2) − r(x_c − sΔt/2)]. Copies the contact forces of this step into the
-    output state."""
+    step of the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and the contact
+    work Σ q_c ṡ_c Δt, s_c = rail-top height under contact c (u_z interpolated + r): ṡ Δt =
+    [s(x_c + VΔt/2) − s(x_c − VΔt/2)] at u_n (the point moving along the surface) + the weighted
+    rail-top velocity v_n Δt (the surface moving). Copies the contact forces of this step into
+    the output state."""
     n = vehicle_q_in.shape[0]
     kinetic = wp.float64(0.0)
     strain = wp.float64(0.0)
@@ -360,12 +411,23 @@ def accumulate_vehicle_energy(
         wheel_delta_out[c] = d
         if q > wp.float64(0.0):
             hertz += wp.float64(0.4) * q * d
-        xc = vehicle_x_in[0] - wheel_offset[c]
-        r_ahead = sample_uniform_table(irregularity_values, wheel_rail[c], irregularity_x0,
-                                       irregularity_dx, xc + half)
-        r_behind = sample_uniform_table(irregularity_values, wheel_rail[c], irregularity_x0,
-                                        irregularity_dx, xc - half)
-        irr += q * (r_ahead - r_behind)
+        if q > wp.float64(0.0):
+            xc = vehicle_x_in[0] - wheel_offset[c]
+            rail = wheel_rail[c]
+            lo = rail_top_start[rail]
+            hi = rail_top_start[rail + 1]
+            s_ahead = sample_uniform_table(irregularity_values, rail, irregularity_x0,
+                                           irregularity_dx, xc + half) + rail_top_height(
+                rail_top_x, rail_top_node, lo, hi, node_u, xc + half, patch_length)
+            s_behind = sample_uniform_table(irregularity_values, rail, irregularity_x0,
+                                            irregularity_dx, xc - half) + rail_top_height(
+                rail_top_x, rail_top_node, lo, hi, node_u, xc - half, patch_length)
+            # the rail under the contact moving (v_n = mean of the half steps, as the track's
+            # integrator counts the same load's work), plus the contact point moving along it
+            v_rail = wp.float64(0.5) * (
+                rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v, xc, patch_length)
+                + rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v_next, xc, patch_length))
+            irr += q * (s_ahead - s_behind + v_rail * dt)
     vehicle_energy_out[0] = kinetic
     vehicle_energy_out[1] = strain
     vehicle_energy_out[2] = hertz
@@ -373,13 +435,6 @@ def accumulate_vehicle_energy(
     vehicle_energy_out[4] = vehicle_energy_in[4] + grav
     vehicle_energy_out[5] = vehicle_energy_in[5] + irr
 
-
-@wp.func
-def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
-    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L, N_b = (s − xa)/L."""
-    L = xb - xa
-    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
-    return (s1 - s0) - ib, ib
 
 
 @wp.kernel
@@ -419,17 +474,9 @@ def eval_wheel_contact_patch(
     hi = rail_top_start[rail + 1]
     a = wp.max(xw - wp.float64(0.5) * patch_length, rail_top_x[lo])
     b = wp.min(xw + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
-    z_rail = wp.float64(0.0)
     seg_a = find_segment(rail_top_x, lo, hi, a)
     seg_b = find_segment(rail_top_x, lo, hi, b)
-    if b > a and seg_a >= 0 and seg_b >= 0:
-        for i in range(seg_a, seg_b + 1):
-            s0 = wp.max(a, rail_top_x[i])
-            s1 = wp.min(b, rail_top_x[i + 1])
-            if s1 > s0:
-                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
-                z_rail += (ia * wp.float64(node_u[rail_top_node[i]][2])
-                           + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
+    z_rail = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_u, xw, patch_length)
     r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
     delta = z_rail + r - vehicle_q[wheel_dof[c]]
     q = vehicle_kernels.hertz_force(delta, hertz_g)
@@ -653,8 +700,11 @@ class VehicleCoupling:
         wp.launch(
             accumulate_vehicle_energy, dim=1,
             inputs=[self.inv_mass, self.stiffness, self.damping, self.gravity_force,
-                    self.wheel_offset, self.wheel_rail, wp.float64(x0), wp.float64(dx),
-                    self.irregularity, vi.q, vi.v, vi.x, vi.energy, self._wheel_force,
+                    self.wheel_offset, self.wheel_rail, self.rail_top_x, self.rail_top_node,
+                    self.rail_top_start, wp.float64(self.patch_length), wp.float64(x0),
+                    wp.float64(dx), self.irregularity, state_in.node_u, state_in.node_v,
+                    state_out.node_v, vi.q, vi.v, vi.x,
+                    vi.energy, self._wheel_force,
                     self._wheel_delta, vo.v, self.speed, wp.float64(dt)],
             outputs=[vo.energy, vo.wheel_force, vo.wheel_delta],
             device=self.device)
@@ -692,7 +742,7 @@ class VehicleCoupling:
             "external_work": work,
             "vehicle_kinetic": float(e[0]), "vehicle_strain": float(e[1]),
             "vehicle_hertz": float(e[2]), "vehicle_gravity_work": float(e[4]),
-            "vehicle_irregularity_work": float(e[5]),
+            "vehicle_contact_work": float(e[5]),
         }
 
     # -- preload --------------------------------------------------------------------------------
