@@ -4,8 +4,9 @@
         [--temperatures -20 0 20 40] [--bottoms clamped frictionless] [--steps-per-decade 20]
         [--out benchmarks/results/creep_<mesh>_<device>.json]
 
-For every temperature and bottom support: hexahedra, nodes, increments, CG iterations (total and
-per increment), wall time of the history (model build included; the kernel compile/load is a
+For every temperature and bottom support: hexahedra, nodes, increments, the static solver
+(``direct`` sparse LU on CPU, ``cg`` on CUDA: ``ExplicitSolver.solve_static(method="auto")``) and its
+iterations (total and per increment; 1 per direct solve), wall time of the history (model build included; the kernel compile/load is a
 separate warm-up, timed apart), max |J_FE/J_FM − 1| and |J_FE/J_Prony − 1| over 1-3000 s, and the
 range of J_FE/J_Prony. Also the elastic clamping factor c = u_clamped/u_frictionless
 (:func:`warptrack.creep.clamping_factor`), which by the correspondence principle is the part of the
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
             runs.append(s)
             print(f"T = {T:5.1f} C  {bottom:12s}  max|J_FE/J_FM - 1| = {100 * s['max_error_vs_fm']:.3f} %  "
                   f"max|J_FE/J_Prony - 1| = {100 * s['max_error_vs_prony']:.3f} %  "
-                  f"CG {s['cg_iterations_total']}  {s['wall_time_s']:.1f} s", flush=True)
+                  f"{s['static_solver']} iterations {s['cg_iterations_total']}  {s['wall_time_s']:.1f} s", flush=True)
     payload = {
         "benchmark": "creep",
         **environment(dev),

@@ -18,8 +18,9 @@ The φ110 × 110 mm cylinder under 0.1 MPa, solved as a quasi-static viscoelasti
   J_clamped / (c J_FM) within 2 %.
 
 The CI histories use a coarse time grid (:data:`CI_STEPS_PER_DECADE` in the 1–3000 s window,
-:data:`CI_STEPS_BEFORE` before it) because each increment is one CG solve (~0.5 s on one CPU core
-here). The paper-size cylinder is in ``benchmarks/bench_creep.py`` and in the slow-marked test.
+:data:`CI_STEPS_BEFORE` before it) because each increment is one static solve (a sparse LU
+factorisation per Δt on the CPU, ~0.1 s for the coarse mesh; matrix-free CG ~0.5 s). The
+paper-size cylinder is in ``benchmarks/bench_creep.py`` and in the slow-marked test.
 """
 
 from __future__ import annotations
@@ -190,14 +191,7 @@ def test_clamping_factor_bounds(clamp):
 # --- creep histories ------------------------------------------------------------------------------
 
 
-FRICTIONLESS_CI = (-20.0, 40.0)
-"""Frictionless histories run in CI at the two extremes: -20 °C (the largest creep J(3000 s)/J(0) of
-the four series, so the largest step error) and 40 °C (the softest mortar); 0 and 20 °C are
-slow-marked to keep CI near a minute (each history is ~15 CG solves of ~0.5 s)."""
-
-
-@pytest.mark.parametrize("temperature_C", [
-    T if T in FRICTIONLESS_CI else pytest.param(T, marks=pytest.mark.slow) for T in TEMPERATURES_C])
+@pytest.mark.parametrize("temperature_C", TEMPERATURES_C)
 def test_creep_frictionless_matches_fm_and_prony(temperature_C):
     """Frictionless bottom: uniaxial stress, exact on the mesh. J_FE vs the exact Prony compliance
     within the time-step tolerance; vs the FM compliance within the 2 % target."""
@@ -210,8 +204,8 @@ def test_creep_frictionless_matches_fm_and_prony(temperature_C):
 def test_creep_clamped_gap_is_the_clamping(clamp, temperature_C):
     """Clamped bottom (the paper's): the whole gap to J_FM beyond 2 % is the clamping.
 
-    The frictionless cylinder gives J_Prony (previous test), so the clamped curve is compared with
-    J_Prony: (1) J_cl/J_Prony = c (the elastic factor) at the first increment; (2) over the window
+    J_cl < J_fr at every time. The frictionless cylinder gives J_Prony (previous test), so the
+    clamped curve is compared with J_Prony: (1) J_cl/J_Prony = c (the elastic factor) at the first increment; (2) over the window
     J_cl/J_Prony drifts below c only by what the non-relaxing hourglass stiffness explains: to first
     order, an extra stiffness of share s_hg (elastic hourglass energy share) that does not soften
     while the material softens by J(t)/J(0) lowers the compliance by s_hg (J(t)/J(0) − 1), and never
@@ -219,6 +213,7 @@ def test_creep_clamped_gap_is_the_clamping(clamp, temperature_C):
     meets the 2 % target. The raw clamped error is in the failure message."""
     cl = history(temperature_C, "clamped")
     c = clamp["factor"]
+    assert np.all(cl.J_FE < history(temperature_C, "frictionless").J_FE)  # a constraint only stiffens
     ratio = cl.J_FE / cl.J_Prony
     assert abs(ratio[0] / c - 1.0) < CLAMP_T1_TOL
     prony = ve.ca_mortar_prony(temperature_C)

@@ -38,6 +38,15 @@ time — the clamped curve is the frictionless one scaled by c; the clamping mov
 it does not change its shape. The small drift of c with time that the FE shows comes from the
 Flanagan–Belytschko hourglass stiffness, which uses the instantaneous moduli and does not relax
 (solver core). :func:`clamping_factor` computes c from two elastic solves.
+
+Measured (CPU, float32 kernels, CG tol 1e-7): c = 0.9213 on ``coarse`` (384 hexahedra), 0.9303 on
+2,560 and 0.9336 on ``paper`` (13,328): the clamping stiffens the specimen by 7.9 %, 7.0 % and
+6.6 %; a Richardson fit of the three gives order ~1.2 and ~6.3 % on a converged mesh (the
+bonded edge is a stress singularity). So a clamped φ110 × 110 mm cylinder with ν = 0.45 cannot
+reproduce J_FM within the paper's 1.97 % when the strain is the mean top displacement over the
+height; with the frictionless bottom it does (the Prony conversion's 0.2-0.4 % and the time step
+are all that is left). The hourglass drift is 0.4-1.4 % on ``coarse`` (hourglass share of the
+clamped strain energy 1.3 %) and ~5x smaller on ``paper`` (share 0.24 %).
 """
 
 from __future__ import annotations
@@ -337,6 +346,7 @@ class CreepResult:
     J_FM: np.ndarray
     J_Prony: np.ndarray
     cg_iterations: np.ndarray
+    """Iterations per increment of the static solve (1 for the direct solver)."""
     wall_time_s: float
     window_s: tuple = CREEP_WINDOW_S
     extra: dict = field(default_factory=dict)
@@ -401,6 +411,7 @@ def run_creep(temperature_C: float = 20.0, mesh="coarse", bottom: str = "clamped
     s0, s1 = model.state(track_energy=False), model.state(track_energy=False)
     control = Control(gravity=(0.0, 0.0, 0.0))
     disp, iters = np.zeros(len(times)), np.zeros(len(times), dtype=np.int64)
+    methods = set()
     t_prev = 0.0
     for k, t in enumerate(times):
         info = solver.solve_static(s0, s1, control, dt=t - t_prev, tol=tol)
@@ -408,6 +419,7 @@ def run_creep(temperature_C: float = 20.0, mesh="coarse", bottom: str = "clamped
         t_prev = t
         disp[k] = mean_top_displacement(cm, s0.node_u.numpy())
         iters[k] = info["iterations"]
+        methods.add(info.get("method", "cg"))
     strain = disp / cm.mesh.spec.height
     prony = ve.ca_mortar_prony(temperature_C, source)
     fm = ve.ca_mortar_fm(temperature_C)
@@ -416,7 +428,7 @@ def run_creep(temperature_C: float = 20.0, mesh="coarse", bottom: str = "clamped
         temperature_C=float(temperature_C), mesh=name, bottom=bottom, hex_count=model.mesh.hex_count,
         node_count=model.mesh.node_count, stress=stress, times=times, strain=strain, J_FE=strain / stress,
         J_FM=fm.creep_compliance(times), J_Prony=prony.creep_compliance(times), cg_iterations=iters,
-        wall_time_s=_time.perf_counter() - t0,
+        wall_time_s=_time.perf_counter() - t0, extra={"static_solver": "/".join(sorted(methods))},
     )
 
 
@@ -466,7 +478,11 @@ CLAMPING_EXPLANATION = (
     "mortar relaxes all stress components with one function (constant nu), so by the correspondence "
     "principle c is the same at every time and the clamping scales the whole creep curve. The "
     "frictionless variant (axial DOF fixed, rigid-body motion pinned) is uniaxial stress, which the "
-    "hexahedra reproduce exactly: its gap to J_FM is the Prony series' own conversion error."
+    "hexahedra reproduce exactly: its gap to J_FM is the Prony series' own conversion error. What "
+    "is left once c is divided out is a slow drift of J_clamped/J_frictionless below c: the "
+    "hourglass stiffness of the one-point hexahedra keeps the instantaneous moduli while the "
+    "material relaxes, so its share of the strain energy (a few per cent at the clamped edge on "
+    "coarse meshes) stiffens the specimen more as it creeps."
 )
 
 
