@@ -274,8 +274,12 @@ def test_cli_study_list_and_show(capsys):
 # Real runs (warptrack.runner.run_case, coarse preset, a few steps, CPU)
 
 REAL_DURATION_S = 0.002
-"""[s] Simulated time of each real case: a few dozen explicit steps of the coarse model, enough to
-move the wheels onto the track and give non-zero maxima, short enough for the CPU test budget."""
+"""[s] Simulated time of each real case: about 1,300 explicit steps of the coarse model after the
+static preload, enough for non-zero maxima, short enough for the CPU test budget."""
+
+REAL_SLABS = 3
+"""Slabs of the real test model (the fewest allowed): about 1,400 hexahedra, a few seconds a case
+on a CPU core; the 21-slab coarse model's static preload takes minutes there."""
 
 TABLE_RTOL = 0.0
 """[-] Serial and Dask tables must be identical: the same case runs the same Warp CPU kernels on the
@@ -302,16 +306,12 @@ quantities = ["slab_displacement_mm", "ca_mortar_stress_kPa"]
 
 def _real_args(study: Path, out: Path) -> list[str]:
     return ["sweep", str(study), "--out", str(out), "--preset", "coarse", "--device", "cpu",
-            "--set", f"run.duration_s={REAL_DURATION_S}", "--no-progress"]
+            "--set", f"run.duration_s={REAL_DURATION_S}", "--set", f"track.slabs={REAL_SLABS}", "--no-progress"]
 
 
 def test_tiny_study_serial_equals_dask(tmp_path):
     """The real runner through the CLI, serially and on a LocalCluster of 2 worker processes
     started here: both complete and give the same table (TABLE_RTOL)."""
-    from warptrack import runner
-
-    if not hasattr(runner, "run_case"):
-        pytest.skip("warptrack.runner.run_case is not written yet")
     distributed = pytest.importorskip("distributed")
     study = tmp_path / "tiny.toml"
     study.write_text(REAL_STUDY_TOML)
