@@ -111,9 +111,12 @@ def eval_hex8_force(
     hex_energy_out: wp.array(dtype=wp.vec2),
     hex_dissipation_out: wp.array(dtype=wp.vec3d),
     hex_stress_out: wp.array(dtype=vec6),
+    hex_force_out: wp.array2d(dtype=wp.vec3),
     node_f: wp.array(dtype=wp.vec3),
 ):
-    """Internal force of one hexahedron, subtracted from ``node_f`` [N].
+    """Internal force of one hexahedron [N]: written per element corner to ``hex_force_out``
+    (M, 8) when that array is not empty (the integrator gathers it per node: deterministic, no
+    atomics), otherwise subtracted atomically from ``node_f``.
 
     ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
     ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
@@ -232,10 +235,14 @@ def eval_hex8_force(
         # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
         Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
 
+    gather = hex_force_out.shape[0] > 0
     for a in range(8):
         g = class_gamma[c, a]
         f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
-        wp.atomic_sub(node_f, hex_nodes[e, a], f)
+        if gather:
+            hex_force_out[e, a] = -f  # summed per node by the integrator (no atomics)
+        else:
+            wp.atomic_sub(node_f, hex_nodes[e, a], f)
 
     if hex_energy_out.shape[0] > 0:
         hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)

@@ -3,7 +3,8 @@
     v_{n+1/2} = v_{n-1/2} + Δt a_n,    u_{n+1} = u_n + Δt v_{n+1/2},
     a_n = (f_n + f_const + m g − α m v_{n-1/2}) / m
 
-where f_n [N] is the sum of internal (negative), connector, boundary and external forces, f_const a
+where f_n [N] is the sum of internal (negative), connector, boundary and external forces (the
+element forces gathered from the per-corner buffer through the node → corner incidence list), f_const a
 constant nodal force (the preload reactions of an absorbing boundary, for example), g gravity
 [m/s²] and α a mass-proportional damping rate [1/s] (dynamic relaxation). A DOF with free mask 0
 keeps zero velocity and its current displacement.
@@ -20,6 +21,9 @@ def integrate_nodes(
     node_mass: wp.array(dtype=float),
     node_free: wp.array(dtype=wp.vec3),
     node_f_const: wp.array(dtype=wp.vec3),
+    node_hex_start: wp.array(dtype=wp.int32),
+    node_hex_slot: wp.array(dtype=wp.int32),
+    hex_force: wp.array(dtype=wp.vec3),
     # State in:
     node_u: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
@@ -49,7 +53,11 @@ def integrate_nodes(
     v = node_v[i]
     f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
     f_damp = -mass_damping * m * v
-    a = (node_f[i] + f_ext + f_damp) / m
+    f = node_f[i]
+    if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
+        for k in range(node_hex_start[i], node_hex_start[i + 1]):
+            f += hex_force[node_hex_slot[k]]
+    a = (f + f_ext + f_damp) / m
     node_f[i] = wp.vec3(0.0)
     node_f_ext[i] = wp.vec3(0.0)
     v_new = wp.cw_mul(v + dt * a, free)

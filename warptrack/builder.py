@@ -302,6 +302,13 @@ class ModelBuilder:
         model.node_f_const = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.node_u_ref = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.hex_nodes = arr(mesh.hexes.astype(np.int32), wp.int32)
+        # node -> element-corner incidence (CSR): the integrator gathers element forces per node
+        corner_node = mesh.hexes.ravel()
+        order = np.argsort(corner_node, kind="stable")
+        start = np.zeros(mesh.node_count + 1, dtype=np.int64)
+        np.add.at(start, corner_node + 1, 1)
+        model.node_hex_start = arr(np.cumsum(start).astype(np.int32), wp.int32)
+        model.node_hex_slot = arr(order.astype(np.int32), wp.int32)
         # element classes: elements of identical geometry and material share their precomputed
         # data, so the kernel reads 8 node ids and a class id per element (structured track meshes
         # have few distinct elements); an unstructured mesh simply has one class per element.

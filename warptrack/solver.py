@@ -60,8 +60,11 @@ class SolverConfig:
 
 def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
-                     dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f):
-    """Internal forces of all hexahedra, subtracted from ``node_f`` [N]."""
+                     dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None):
+    """Internal forces of all hexahedra: per corner into ``hex_force`` (M, 8) if given (gathered
+    by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]."""
+    if hex_force is None:
+        hex_force = _EMPTY_CORNERS.setdefault(model.device.alias, wp.zeros((0, 8), dtype=wp.vec3, device=model.device))
     if model.hex_count == 0:
         return
     wp.launch(
@@ -78,9 +81,12 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
             float(dt), float(increment_scale), int(hourglass_mode), float(bulk_linear),
             float(bulk_quadratic), int(dynamic),
         ],
-        outputs=[prony_out, energy_out, dissipation_out, stress_out, node_f],
+        outputs=[prony_out, energy_out, dissipation_out, stress_out, hex_force, node_f],
         device=model.device,
     )
+
+
+_EMPTY_CORNERS: dict = {}
 
 
 def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, force_out,
@@ -134,14 +140,15 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 
 
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
-                    state_out: State):
-    """Central-difference update of all nodes and of the time; clears ``node_f`` and
-    ``node_f_ext`` for the next step."""
+                    state_out: State, hex_force_corners):
+    """Central-difference update of all nodes and of the time, gathering the element forces from
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step."""
     wp.launch(
         k_integrate.integrate_nodes,
         dim=model.node_count,
         inputs=[
-            model.node_mass, model.node_free, model.node_f_const,
+            model.node_mass, model.node_free, model.node_f_const, model.node_hex_start,
+            model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), node_f, node_f_ext,
         ],
@@ -209,6 +216,8 @@ class ExplicitSolver:
         # scratch, allocated once
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
+        self.hex_force = wp.zeros((model.hex_count, 8), dtype=wp.vec3, device=d)
+        self._hex_force_flat = self.hex_force.flatten()
         self._empty_vec2 = wp.zeros(0, dtype=wp.vec2, device=d)
         self._empty_vec3d = wp.zeros(0, dtype=wp.vec3d, device=d)
         self._empty_vec2d = wp.zeros(0, dtype=wp.vec2d, device=d)
@@ -262,15 +271,17 @@ class ExplicitSolver:
                 dt = min(dt, ext.stable_dt(m))
         return self.config.safety_factor * dt
 
-    def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array) -> None:
-        """Element forces only (the first stage of :meth:`step`), subtracted from ``node_f`` [N];
-        element energies, stresses and Prony histories go to ``state_out``. For tests and probes."""
+    def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array,
+                             hex_force: wp.array | None = None) -> None:
+        """Element forces only (the first stage of :meth:`step`): subtracted from ``node_f`` [N],
+        or written per corner into ``hex_force``; element energies, stresses and Prony histories go
+        to ``state_out``."""
         cfg = self.config
         eval_hex8_forces(
             self.model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
             state_in.node_v, state_in.hex_prony, state_in.hex_dissipation, dt, dt,
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
-            state_out.hex_dissipation, state_out.hex_stress, node_f,
+            state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
         )
 
     # -- one explicit step -------------------------------------------------------------------
@@ -278,7 +289,7 @@ class ExplicitSolver:
         """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
         at zero (the previous step's integration cleared them)."""
         model = self.model
-        self.eval_internal_forces(state_in, state_out, dt, self.node_f)
+        self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
@@ -286,7 +297,8 @@ class ExplicitSolver:
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
-        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out)
+        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
+                        self._hex_force_flat)
         for ext in model.extensions.values():
             ext.advance(model, state_in, state_out, control, dt)
 
