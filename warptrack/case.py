@@ -39,7 +39,10 @@ class Case:
             fastener, the run ends when the leading bogie is 3 m past it) or "full" (until the last
             wheelset is 3 m past it: all four wheelsets and the car-body response).
         duration: simulated time of the dynamic run [s] (0: given by ``window``).
-        hourglass: hourglass control of the solver ("stiffness", "viscous", "enhanced").
+        hourglass: hourglass control of the solver ("enhanced" by default: the assumed-strain
+            mode is within 1 % in bending with 2 elements through the depth, where the stiffness
+            form is 7 % off, for 12–20 % more time per step — issue 3, tests/test_hourglass.py;
+            "stiffness" is what ABAQUS/Explicit's C3D8R default, relax stiffness, corresponds to).
         safety_factor: fraction of the stable time step, in (0, 1].
         device: Warp device ("cpu", "cuda", "cuda:0").
         record_every: history sampling interval in steps, ≥ 1.
@@ -61,7 +64,7 @@ class Case:
     slabs: int = 21
     window: str = "bogie"
     duration: float = 0.0
-    hourglass: str = "stiffness"
+    hourglass: str = "enhanced"
     safety_factor: float = 0.9
     device: str = "cpu"
     record_every: int = 10
