@@ -83,3 +83,25 @@ def record_values(
     row = record_count[0]
     if row < history.shape[0]:
         history[row, column + k] = values[k]
+
+
+@wp.kernel
+def update_envelope(
+    # Model:
+    envelope_hex: wp.array(dtype=wp.int32),
+    # State in:
+    hex_stress: wp.array(dtype=vec6),
+    record_count: wp.array(dtype=wp.int32),
+    # State out:
+    envelope_ref: wp.array(dtype=float),
+    envelope: wp.array(dtype=float),
+):
+    """Running maximum of the compressive change −(σ_zz − σ_zz,ref) per element [Pa]; the first
+    record sets the reference (the preloaded state)."""
+    k = wp.tid()
+    s = hex_stress[envelope_hex[k]][2]
+    if record_count[0] == 0:
+        envelope_ref[k] = s
+        envelope[k] = 0.0
+    else:
+        envelope[k] = wp.max(envelope[k], -(s - envelope_ref[k]))

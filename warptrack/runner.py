@@ -72,8 +72,13 @@ class Recorder:
     ``extras``: (names, getter) pairs; ``getter(state)`` returns a float64 device array of
     len(names) values of that state (e.g. the vehicle's wheel forces), appended to each row."""
 
-    def __init__(self, model, probes: ProbeSet, rows: int, extras=()):
+    def __init__(self, model, probes: ProbeSet, rows: int, extras=(), envelope_hexes=None):
         d = model.device
+        env = np.asarray([] if envelope_hexes is None else envelope_hexes, dtype=np.int32)
+        self.envelope_hexes = env
+        self._env_hex = wp.array(env, dtype=wp.int32, device=d)
+        self._env_ref = wp.zeros(len(env), dtype=float, device=d)
+        self.envelope = wp.zeros(len(env), dtype=float, device=d)
         self.model = model
         self.probes = probes
         self.extras = list(extras)
@@ -92,6 +97,10 @@ class Recorder:
         self._con = ints(probes.connector_ids)
 
     def record(self, state) -> None:
+        if len(self.envelope_hexes):
+            wp.launch(k_probes.update_envelope, dim=len(self.envelope_hexes),
+                      inputs=[self._env_hex, state.hex_stress, self.count],
+                      outputs=[self._env_ref, self.envelope], device=self.model.device)
         wp.launch(k_probes.record_probes, dim=1,
                   inputs=[self._node, self._dof, self._hex, self._comp, self._con, state.time,
                           state.node_u, state.node_v, state.hex_stress, state.connector_force,
@@ -307,7 +316,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     a = model.state(record_stress=True)
     b = model.state(record_stress=True)
     rows_cap = sc.steps // case.record_every + 2
-    recorder = Recorder(model, sc.probes, rows_cap, sc.extras)
+    ca_hexes = model.mesh.hex_set("ca_mortar")
+    recorder = Recorder(model, sc.probes, rows_cap, sc.extras, envelope_hexes=ca_hexes)
     start_step = 0
     t0 = time.perf_counter()
     pre = sc_mod.preload(sc, a)
@@ -354,6 +364,9 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
             write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale)
     write_histories(out, recorder.columns, rows)
     maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
+    centroids = model.mesh.nodes[model.mesh.hexes[ca_hexes]].mean(axis=1)
+    np.savez(out / "ca_mortar_plan.npz", x=centroids[:, 0], y=centroids[:, 1], stress=recorder.envelope.numpy(),
+             kind=np.array("envelope: each element's largest compressive change of sigma_zz over the run [Pa]"))
     energy = energy_report(samples)
     summary = {
         "status": loop["status"], "error": loop["error"],
