@@ -13,15 +13,13 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from scipy import integrate
 
 from warptrack import analytic
 from warptrack.coupling import (
     MovingLoad,
-    RailTopLine,
     VehicleCoupling,
     host_static_solve,
-    pad_to_device_dofs,
+    solve_static_with_loads,
     static_on_rail,
 )
 from warptrack.irregularity import Profile
@@ -87,8 +85,6 @@ def test_host_static_solve_matches_solver(device):
     a, b, c = m.state(), m.state(), m.state()
     loads = np.zeros((m.node_count, 3))
     loads[rm.top_lines[0].node[len(rm.top_lines[0].node) // 2], 2] = -5e4
-    from warptrack.coupling import solve_static_with_loads
-
     solve_static_with_loads(sol, a, b, GRAVITY, loads, tol=1e-7, method="solver")
     host_static_solve(sol, a, c, GRAVITY, loads, tol=1e-7)
     ub, uc = b.node_u.numpy(), c.node_u.numpy()
@@ -109,6 +105,8 @@ def test_vehicle_standing_on_fasteners(device):
 
     - Hertz compression after the preload equals (P·G^(3/2))^(2/3) = G·P^(2/3) for the hand
       static load P = (Mc + 2Mt + 4Mw)g/8, "inverted exactly": rel 1e-6 (float32 u, above).
+    - train_induced_displacement (u − u under self-weight) equals the wheel loads' own static
+      solution (superposition on a linear track).
     - The track carries the vehicle: the fasteners' vertical forces sum to 4P + rail weight
       (rel 1e-4: float32 forces summed over 200 connectors).
     - 0.05 s of explicit steps: every wheel force stays within STATIC_FORCE_RTOL of P, and the
@@ -125,6 +123,13 @@ def test_vehicle_standing_on_fasteners(device):
     np.testing.assert_allclose(info["loads"], P_WHEEL_HALF, rtol=1e-10)
     np.testing.assert_allclose(vs.wheel_delta.numpy(), (P_WHEEL_HALF * G_HERTZ**1.5) ** (2 / 3),
                                rtol=1e-6)
+    # train-induced part = the wheel loads alone (superposition on the linear track): the same
+    # static solve without gravity, to the CG tolerance (rel 1e-4 of the ~0.6 mm peak)
+    alone = m.state()
+    solve_static_with_loads(sol, m.state(), alone, Control(), veh.rail_loads(info["loads"], m.node_count))
+    w_alone = alone.node_u.numpy()
+    w_train = veh.train_induced_displacement(a)
+    np.testing.assert_allclose(w_train, w_alone, rtol=0, atol=1e-4 * np.abs(w_alone).max())
     dt = sol.stable_dt()
     steps = int(round(0.05 / dt))
     forces = []
@@ -437,3 +442,40 @@ def test_contact_loss_over_dip(device):
     print(f"lift-off {off.size * dt * 1e3:.2f} ms, peak force {forces.max() / 1e3:.1f} kN, "
           f"balance drift {np.max(np.abs(bal - bal[0])):.3g} J of {scale:.3g} J")
     assert np.max(np.abs(bal - bal[0])) <= ENERGY_RTOL * scale
+
+
+def test_coupled_step_is_graph_capturable():
+    """On CUDA, a captured pair of coupled steps (track + vehicle + contact + energies) replays
+    to the same states as direct launches: step() allocates nothing and never synchronises.
+    Equal to rel 1e-6 (same kernels; only atomic-add order may differ, float32 on the track)."""
+    if not wp.is_cuda_available():
+        pytest.skip("needs CUDA")
+    device = "cuda:0"
+    rm = build_rail(bays=12, section="block", per_bay=4, pad_stiffness=PAD_K, pad_damping=PAD_C,
+                    device=device)
+    m = rm.model
+    qc = quarter_car_system(sprung_mass=MC / 8 + MT / 4, unsprung_mass=MW / 2, stiffness=KP,
+                            damping=CP, hertz_g=G_HERTZ)
+    prof = Profile.cosine_dip(depth=1e-3, dip_length=1.0, centre=4.0, length=12.0, dx=0.005)
+    veh = VehicleCoupling.attach(m, qc, rails=rm.top_lines, profiles=prof, speed=40.0,
+                                 x_lead=3.0, patch_length=FASTENER_PITCH / 4)
+    sol = ExplicitSolver(m)
+    a, b = m.state(), m.state()
+    veh.preload(sol, a, GRAVITY)
+    c, d = m.state(), m.state()
+    c.assign(a)
+    dt = sol.stable_dt()
+    for _ in range(100):
+        sol.step(a, b, GRAVITY, dt)
+        sol.step(b, a, GRAVITY, dt)
+    with wp.ScopedCapture(device=device) as cap:
+        sol.step(c, d, GRAVITY, dt)
+        sol.step(d, c, GRAVITY, dt)
+    for _ in range(100):
+        wp.capture_launch(cap.graph)
+    wp.synchronize_device(device)
+    for k, v in a.arrays().items():
+        ref = v.numpy()
+        np.testing.assert_allclose(c.arrays()[k].numpy(), ref, rtol=1e-6,
+                                   atol=1e-6 * max(np.abs(ref).max(), 1e-30), err_msg=k)
+    assert a.extensions["vehicle"].x.numpy()[0] == pytest.approx(3.0 + 40.0 * 200 * dt, rel=1e-9)

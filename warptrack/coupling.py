@@ -50,9 +50,9 @@ q·Σ w_i u̇_i cancels the integrator's count (same loads, same v_n), and what 
 work done by moving the contact point along the surface, q·V·∂s/∂x: over the irregularity, and
 over the deflected rail (rolling resistance of a lagging bowl; large where a landing wheel dents
 the rail). The same split is under ``vehicle_*`` keys for reading (not summed into the
-balance). The friction load μq·t on the rail is plain external work of the track. The stored energies are
-absolute (from the zero configuration) while the work counters start at the preload, so the
-balance carries a constant offset (the preload's stored energy): use its change.
+balance). The friction load μq·t on the rail is plain external work of the track. The stored
+energies are absolute (from the zero configuration) while the work counters start at the
+preload, so the balance carries a constant offset (the preload's stored energy): use its change.
 
 Gravity
 -------
@@ -308,7 +308,8 @@ def _reset_track(state, u):
 # -- kernels --------------------------------------------------------------------------------------
 @wp.func
 def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
-    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L, N_b = (s − xa)/L."""
+    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L and
+    N_b = (s − xa)/L."""
     L = xb - xa
     ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
     return (s1 - s0) - ib, ib
@@ -746,12 +747,12 @@ class VehicleCoupling:
         }
 
     # -- preload --------------------------------------------------------------------------------
-    def rail_loads(self, loads, x_lead=None) -> np.ndarray:
-        """Nodal loads [N] (shape [node_count, 3]) of contact loads ``loads`` [N] (shape [c])
-        standing at ``x_lead``: −P in z plus μ·P·t, with the kernel's weights; none for a contact
-        beyond its rail's line."""
+    def rail_loads(self, loads, node_count: int | None = None, x_lead=None) -> np.ndarray:
+        """Nodal loads [N] (shape [node_count, 3]; default: up to the largest rail-top node) of
+        contact loads ``loads`` [N] (shape [c]) standing at ``x_lead``: −P in z plus μ·P·t, with
+        the kernel's weights; none for a contact beyond its rail's line."""
         s = self.system
-        n = int(max(ln.node.max() for ln in self.rails)) + 1
+        n = int(max(ln.node.max() for ln in self.rails)) + 1 if node_count is None else node_count
         out = np.zeros((n, 3))
         t = np.asarray(self.tangent_dir)
         for c, xc in enumerate(self.wheel_x(x_lead)):
@@ -802,9 +803,7 @@ class VehicleCoupling:
         _reset_track(state, u_g)
         solves = []
         for it in range(1, max_iterations + 1):
-            extra = np.zeros((model.node_count, 3))
-            rl = self.rail_loads(loads)
-            extra[: rl.shape[0]] = rl
+            extra = self.rail_loads(loads, model.node_count)
             solves.append(solve_static_with_loads(solver, state, tmp, control, extra, tol=tol,
                                                   method=static_method))
             u = tmp.node_u.numpy().astype(np.float64)
@@ -939,7 +938,8 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     if model.prony_history_count:
         raise NotImplementedError("host_static_solve: viscoelastic (Prony) models: use "
                                   "solver.solve_static")
-    hg_mode = k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous" else solver.hourglass_mode
+    hg_mode = (k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous"
+               else solver.hourglass_mode)
     hg = solver.hourglass_coefficients(False)
     empty = dict(v2=wp.zeros(0, dtype=wp.vec2, device=d), v3d=wp.zeros(0, dtype=wp.vec3d, device=d),
                  v2d=wp.zeros(0, dtype=wp.vec2d, device=d), v6=wp.zeros(0, dtype=k_hex8.vec6, device=d),
@@ -970,7 +970,8 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
         solver_mod.apply_nodal_loads(model, state_in.time, solver.node_f_ext)
         f_ext += solver.node_f_ext.numpy()
         solver.node_f_ext.zero_()  # the explicit step expects cleared force buffers
-    f_ext += model.node_f_const.numpy() + model.host["node_mass"][:, None] * np.asarray(control.gravity)[None, :]
+    f_ext += (model.node_f_const.numpy()
+              + model.host["node_mass"][:, None] * np.asarray(control.gravity)[None, :])
     if node_loads is not None:
         f_ext += np.asarray(node_loads)
     u0 = state_in.node_u.numpy().astype(np.float64)
