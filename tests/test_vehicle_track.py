@@ -26,7 +26,7 @@ from warptrack.irregularity import Profile
 from warptrack.materials import Material
 from warptrack.model import Control
 from warptrack.rail_test_models import FASTENER_PITCH, build_rail
-from warptrack.solver import ExplicitSolver
+from warptrack.solver import ExplicitSolver, SolverConfig
 from warptrack.vehicle import PAPER_VEHICLE, quarter_car_system, vehicle_system
 
 # Table 6 and NOTES.md, written out again so the tests do not lean on the defaults.
@@ -228,7 +228,7 @@ def test_moving_load_on_chn60_rail_vs_winkler(device):
 
     T, x0, x_end = 0.015, 4.2, 8.6
     load = MovingLoad.attach(m, rm.top_lines, (0.0, 0.0, -P), x0=x0, speed=v, ramp_time=T)
-    sol = ExplicitSolver(m)
+    sol = ExplicitSolver(m, SolverConfig(hourglass="stiffness"))  # the form the budget is for
     a, b = m.state(), m.state()
     info = load.preload(sol, a, Control(), tol=1e-6)
     assert info["residual"] <= info["tolerance"]
