@@ -273,7 +273,7 @@ def test_time_step_converges_second_order():
 @pytest.mark.parametrize("temperature_C", TEMPERATURES_C)
 def test_creep_paper_mesh(temperature_C):
     """Paper-size cylinder (13,328 hexahedra), 20 increments per decade (the default), on CUDA when
-    present (CPU: about an hour per temperature). Frictionless: J_FE = J_Prony within the default
+    present (on CPU each increment is a sparse LU of ~44k DOFs, > 30 s here: hours in all). Frictionless: J_FE = J_Prony within the default
     grid's step error (1e-4 at 20 per decade, second order from the CI grid's 0.5 %: 0.5 % ·
     (3/20)² ~ 1e-4, bounded here by 1e-3) and J_FM within 2 %. Clamped: as the coarse test, with
     the paper mesh's own elastic clamping factor."""
