@@ -59,8 +59,8 @@ Gravity
 The track's gravity is ``Control.gravity``; the vehicle's is ``VehicleParams.gravity`` (its
 ``gravity_force``), always on. Preload with the same ``Control`` as the run.
 
-Kernels of this module (energy accounting, the moving load) should move to ``kernels/`` with the
-next core change (see :mod:`warptrack.kernels.vehicle` for the contact and vehicle update).
+Device code: :mod:`warptrack.kernels.vehicle` (contact and vehicle update) and
+:mod:`warptrack.kernels.coupling` (contact patch, energy accounting, moving load).
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .kernels import coupling as coupling_kernels
 from .kernels import vehicle as vehicle_kernels
-from .kernels.vehicle import find_segment, sample_uniform_table
 from .vehicle import (
     DOF_COUNT,
     VehicleParams,
@@ -88,9 +88,7 @@ from .vehicle import (
     vehicle_system,
 )
 
-wp.set_module_options({"enable_backward": False})
 
-PI64 = wp.constant(wp.float64(math.pi))
 
 ENERGY_COUNT = 6
 """Entries of ``VehicleState.energy``: kinetic, suspension strain, Hertz, damper dissipation,
@@ -305,236 +303,6 @@ def _reset_track(state, u):
         arr.zero_()
 
 
-# -- kernels --------------------------------------------------------------------------------------
-@wp.func
-def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
-    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L and
-    N_b = (s − xa)/L."""
-    L = xb - xa
-    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
-    return (s1 - s0) - ib, ib
-
-
-@wp.func
-def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
-                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
-                    patch_length: wp.float64):
-    """Rail-top u_z [m] at x on the line [lo, hi): linear interpolation (``patch_length`` 0) or
-    its mean over [x − h/2, x + h/2] (the part beyond the line counts as a rigid rail, 0)."""
-    z = wp.float64(0.0)
-    if patch_length <= wp.float64(0.0):
-        seg = find_segment(rail_top_x, lo, hi, x)
-        if seg >= 0:
-            w = (x - rail_top_x[seg]) / (rail_top_x[seg + 1] - rail_top_x[seg])
-            z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
-                 + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
-        return z
-    a = wp.max(x - wp.float64(0.5) * patch_length, rail_top_x[lo])
-    b = wp.min(x + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
-    seg_a = find_segment(rail_top_x, lo, hi, a)
-    seg_b = find_segment(rail_top_x, lo, hi, b)
-    if b > a and seg_a >= 0 and seg_b >= 0:
-        for i in range(seg_a, seg_b + 1):
-            s0 = wp.max(a, rail_top_x[i])
-            s1 = wp.min(b, rail_top_x[i + 1])
-            if s1 > s0:
-                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
-                z += (ia * wp.float64(node_u[rail_top_node[i]][2])
-                      + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
-    return z
-
-
-@wp.kernel
-def accumulate_vehicle_energy(
-    # Model:
-    vehicle_inv_mass: wp.array(dtype=wp.float64),
-    vehicle_stiffness: wp.array2d(dtype=wp.float64),
-    vehicle_damping: wp.array2d(dtype=wp.float64),
-    vehicle_gravity_force: wp.array(dtype=wp.float64),
-    wheel_offset: wp.array(dtype=wp.float64),
-    wheel_rail: wp.array(dtype=wp.int32),
-    rail_top_x: wp.array(dtype=wp.float64),
-    rail_top_node: wp.array(dtype=wp.int32),
-    rail_top_start: wp.array(dtype=wp.int32),
-    patch_length: wp.float64,
-    irregularity_x0: wp.float64,
-    irregularity_dx: wp.float64,
-    irregularity_values: wp.array2d(dtype=wp.float64),
-    # State in:
-    node_u: wp.array(dtype=wp.vec3),
-    node_v: wp.array(dtype=wp.vec3),
-    node_v_next: wp.array(dtype=wp.vec3),
-    vehicle_q_in: wp.array(dtype=wp.float64),
-    vehicle_v_in: wp.array(dtype=wp.float64),
-    vehicle_x_in: wp.array(dtype=wp.float64),
-    vehicle_energy_in: wp.array(dtype=wp.float64),
-    wheel_force: wp.array(dtype=wp.float64),
-    wheel_delta: wp.array(dtype=wp.float64),
-    vehicle_v_next: wp.array(dtype=wp.float64),
-    # Control:
-    vehicle_speed: wp.array(dtype=wp.float64),
-    dt: wp.float64,
-    # State out:
-    vehicle_energy_out: wp.array(dtype=wp.float64),
-    wheel_force_out: wp.array(dtype=wp.float64),
-    wheel_delta_out: wp.array(dtype=wp.float64),
-):
-    """Vehicle energies at t_n (launch with dim 1): kinetic ½ Σ m v_n² with v_n the mean of the
-    half-step velocities, suspension strain ½ qᵀKq, Hertz (2/5)·q·δ; and the increments over the
-    step of the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and the contact
-    work Σ q_c ṡ_c Δt, s_c = rail-top height under contact c (u_z interpolated + r): ṡ Δt =
-    [s(x_c + VΔt/2) − s(x_c − VΔt/2)] at u_n (the point moving along the surface) + the weighted
-    rail-top velocity v_n Δt (the surface moving). Copies the contact forces of this step into
-    the output state."""
-    n = vehicle_q_in.shape[0]
-    kinetic = wp.float64(0.0)
-    strain = wp.float64(0.0)
-    damp = wp.float64(0.0)
-    grav = wp.float64(0.0)
-    for i in range(n):
-        vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
-        kinetic += wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
-        kq = wp.float64(0.0)
-        cv = wp.float64(0.0)
-        for j in range(n):
-            kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
-            cv += vehicle_damping[i, j] * vehicle_v_in[j]
-        strain += wp.float64(0.5) * vehicle_q_in[i] * kq
-        damp += cv * vm * dt
-        grav += vehicle_gravity_force[i] * vm * dt
-    hertz = wp.float64(0.0)
-    irr = wp.float64(0.0)
-    half = wp.float64(0.5) * vehicle_speed[0] * dt
-    for c in range(wheel_force.shape[0]):
-        q = wheel_force[c]
-        d = wheel_delta[c]
-        wheel_force_out[c] = q
-        wheel_delta_out[c] = d
-        if q > wp.float64(0.0):
-            hertz += wp.float64(0.4) * q * d
-        if q > wp.float64(0.0):
-            xc = vehicle_x_in[0] - wheel_offset[c]
-            rail = wheel_rail[c]
-            lo = rail_top_start[rail]
-            hi = rail_top_start[rail + 1]
-            s_ahead = sample_uniform_table(irregularity_values, rail, irregularity_x0,
-                                           irregularity_dx, xc + half) + rail_top_height(
-                rail_top_x, rail_top_node, lo, hi, node_u, xc + half, patch_length)
-            s_behind = sample_uniform_table(irregularity_values, rail, irregularity_x0,
-                                            irregularity_dx, xc - half) + rail_top_height(
-                rail_top_x, rail_top_node, lo, hi, node_u, xc - half, patch_length)
-            # the rail under the contact moving (v_n = mean of the half steps, as the track's
-            # integrator counts the same load's work), plus the contact point moving along it
-            v_rail = wp.float64(0.5) * (
-                rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v, xc, patch_length)
-                + rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v_next, xc, patch_length))
-            irr += q * (s_ahead - s_behind + v_rail * dt)
-    vehicle_energy_out[0] = kinetic
-    vehicle_energy_out[1] = strain
-    vehicle_energy_out[2] = hertz
-    vehicle_energy_out[3] = vehicle_energy_in[3] + damp
-    vehicle_energy_out[4] = vehicle_energy_in[4] + grav
-    vehicle_energy_out[5] = vehicle_energy_in[5] + irr
-
-
-
-@wp.kernel
-def eval_wheel_contact_patch(
-    # Model:
-    rail_top_x: wp.array(dtype=wp.float64),
-    rail_top_node: wp.array(dtype=wp.int32),
-    rail_top_start: wp.array(dtype=wp.int32),
-    wheel_offset: wp.array(dtype=wp.float64),
-    wheel_dof: wp.array(dtype=wp.int32),
-    wheel_rail: wp.array(dtype=wp.int32),
-    hertz_g: wp.float64,
-    friction: wp.float64,
-    tangent_dir: wp.vec3,
-    patch_length: wp.float64,
-    irregularity_x0: wp.float64,
-    irregularity_dx: wp.float64,
-    irregularity_values: wp.array2d(dtype=wp.float64),
-    # State in:
-    node_u: wp.array(dtype=wp.vec3),
-    vehicle_q: wp.array(dtype=wp.float64),
-    vehicle_x: wp.array(dtype=wp.float64),
-    # State out:
-    wheel_force: wp.array(dtype=wp.float64),
-    wheel_delta: wp.array(dtype=wp.float64),
-    node_f: wp.array(dtype=wp.vec3),
-):
-    """``eval_wheel_contact`` with the rail height averaged over a contact patch [x − h/2,
-    x + h/2] (h = ``patch_length`` [m]) of the piecewise-linear rail-top interpolant, and the
-    load spread with the same weights w_i = (1/h)∫_patch N_i (consistent: Σ w_i = 1 on the
-    line, the load's resultant and moment are kept). The parts of the patch beyond the line's
-    ends see a rigid rail and load nothing. The irregularity is taken at the patch centre."""
-    c = wp.tid()
-    rail = wheel_rail[c]
-    xw = vehicle_x[0] - wheel_offset[c]
-    lo = rail_top_start[rail]
-    hi = rail_top_start[rail + 1]
-    a = wp.max(xw - wp.float64(0.5) * patch_length, rail_top_x[lo])
-    b = wp.min(xw + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
-    seg_a = find_segment(rail_top_x, lo, hi, a)
-    seg_b = find_segment(rail_top_x, lo, hi, b)
-    z_rail = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_u, xw, patch_length)
-    r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
-    delta = z_rail + r - vehicle_q[wheel_dof[c]]
-    q = vehicle_kernels.hertz_force(delta, hertz_g)
-    wheel_force[c] = q
-    wheel_delta[c] = delta
-    if q > wp.float64(0.0) and b > a and seg_a >= 0 and seg_b >= 0:
-        qf = float(q)
-        f = float(friction) * qf * tangent_dir + wp.vec3(0.0, 0.0, -qf)
-        for i in range(seg_a, seg_b + 1):
-            s0 = wp.max(a, rail_top_x[i])
-            s1 = wp.min(b, rail_top_x[i + 1])
-            if s1 > s0:
-                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
-                wp.atomic_add(node_f, int(rail_top_node[i]), float(ia / patch_length) * f)
-                wp.atomic_add(node_f, int(rail_top_node[i + 1]), float(ib / patch_length) * f)
-
-
-@wp.func
-def moving_load_position(x0: wp.float64, speed: wp.float64, ramp: wp.float64, t: wp.float64):
-    """Load position [m] at time t [s]: speed rising as (1 − cos(πt/T))/2 over the ramp time T,
-    then constant (T = 0: constant speed from t = 0)."""
-    if ramp <= wp.float64(0.0):
-        return x0 + speed * t
-    if t < ramp:
-        return x0 + wp.float64(0.5) * speed * (t - ramp / PI64 * wp.sin(PI64 * t / ramp))
-    return x0 + speed * (t - wp.float64(0.5) * ramp)
-
-
-@wp.kernel
-def apply_moving_load(
-    # Model:
-    line_x: wp.array(dtype=wp.float64),
-    line_node: wp.array(dtype=wp.int32),
-    line_start: wp.array(dtype=wp.int32),
-    line_force: wp.array(dtype=wp.vec3),
-    x0: wp.float64,
-    speed: wp.float64,
-    ramp: wp.float64,
-    # State in:
-    time: wp.array(dtype=wp.float64),
-    # State out:
-    node_f_ext: wp.array(dtype=wp.vec3),
-):
-    """The load share ``line_force[l]`` [N] of line l at the moving position, split on the two
-    bracketing nodes with linear weights (nothing beyond the line's ends). One thread per line."""
-    l = wp.tid()
-    x = moving_load_position(x0, speed, ramp, time[0])
-    lo = line_start[l]
-    hi = line_start[l + 1]
-    seg = find_segment(line_x, lo, hi, x)
-    if seg >= 0:
-        w = float((x - line_x[seg]) / (line_x[seg + 1] - line_x[seg]))
-        f = line_force[l]
-        wp.atomic_add(node_f_ext, int(line_node[seg]), (1.0 - w) * f)
-        wp.atomic_add(node_f_ext, int(line_node[seg + 1]), w * f)
-
-
 # -- the vehicle extension ------------------------------------------------------------------------
 class VehicleState:
     """Per-step vehicle arrays (float64, on the model's device): ``q`` [m, rad] (10), ``v``
@@ -571,7 +339,7 @@ class VehicleCoupling:
         friction: μ [-]; None: the system's (0.3 for the paper vehicle, 0 for a quarter car).
         patch_length: h [m]; 0 (default): point contact (``eval_wheel_contact``: rail height
             and load by the linear shape functions at the contact point); > 0: both averaged
-            over a patch of length h (``eval_wheel_contact_patch``). On a coarse solid mesh a
+            over a patch of length h (``coupling_kernels.eval_wheel_contact_patch``). On a coarse solid mesh a
             nodal point load indents its node by ~P/(E·Δx); as the wheel moves from a node
             (all load on one node) to mid-element (half on each) the rail height under it
             ripples at the element-passing frequency v/Δx, a mesh artefact that can exceed the
@@ -671,7 +439,7 @@ class VehicleCoupling:
         x0, dx, _ = self.table
         if self.patch_length > 0.0:
             wp.launch(
-                eval_wheel_contact_patch, dim=self.system.contact_count,
+                coupling_kernels.eval_wheel_contact_patch, dim=self.system.contact_count,
                 inputs=[self.rail_top_x, self.rail_top_node, self.rail_top_start, self.wheel_offset,
                         self.wheel_dof, self.wheel_rail, wp.float64(self.system.hertz_g),
                         wp.float64(self.system.friction), wp.vec3(*self.tangent_dir),
@@ -699,7 +467,7 @@ class VehicleCoupling:
             vehicle_q_out=vo.q, vehicle_v_out=vo.v, vehicle_x_out=vo.x)
         x0, dx, _ = self.table
         wp.launch(
-            accumulate_vehicle_energy, dim=1,
+            coupling_kernels.accumulate_vehicle_energy, dim=1,
             inputs=[self.inv_mass, self.stiffness, self.damping, self.gravity_force,
                     self.wheel_offset, self.wheel_rail, self.rail_top_x, self.rail_top_node,
                     self.rail_top_start, wp.float64(self.patch_length), wp.float64(x0),
@@ -843,7 +611,7 @@ class MovingLoad:
     ``lines`` share the load by ``weights`` (e.g. the two y = ±11 mm lines of the box rail, ½
     each); ``force`` [N] (3,) total, e.g. (0, 0, −P). Position x(t) = ``x0`` until t = 0, then
     speeding up as (1 − cos(πt/T))/2 over ``ramp_time`` T [s] to ``speed`` [m/s]
-    (``moving_load_position``): a gradual start keeps the track's transient small. The force
+    (``coupling_kernels.moving_load_position``): a gradual start keeps the track's transient small. The force
     goes into ``node_f_ext`` (counted as external work). No per-step state: the position is a
     function of ``state.time``."""
 
@@ -879,7 +647,7 @@ class MovingLoad:
         pass
 
     def eval_forces(self, model, state_in, control, dt, node_f, node_f_ext) -> None:
-        wp.launch(apply_moving_load, dim=len(self.lines),
+        wp.launch(coupling_kernels.apply_moving_load, dim=len(self.lines),
                   inputs=[self.line_x, self.line_node, self.line_start, self.line_force,
                           wp.float64(self.x0), wp.float64(self.speed),
                           wp.float64(self.ramp_time), state_in.time],
