@@ -103,7 +103,11 @@ def build_scenario(case: Case) -> Scenario:
         profile = Profile.random(FraPsd(track_class=case.irregularity_class), length=length, dx=0.05,
                                  seed=case.seed, x0=-60.0)
         profiles = [profile]
-    vehicle = VehicleCoupling.attach(model, params, rails, profiles, speed=0.0, x_lead=x_lead_start)
+    # contact averaged over one rail element: removes the element-passing artefact of a point
+    # contact on a solid rail (tests/test_vehicle_track.py)
+    patch = float(np.median(np.diff(rails[0].x)))
+    vehicle = VehicleCoupling.attach(model, params, rails, profiles, speed=0.0, x_lead=x_lead_start,
+                                     patch_length=patch)
     solver = ExplicitSolver(model, SolverConfig(hourglass=case.hourglass, safety_factor=case.safety_factor))
     control = Control(gravity=(0.0, 0.0, -GRAVITY))
 

@@ -109,7 +109,7 @@ PRESETS = {
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
     # positions and both ends of each slab, so 21 slabs cannot go below ~200 x cells.
     "coarse": MeshPreset(
-        name="coarse", rail_cells_per_fastener=1, rail_web_cells=1, track_cells_per_fastener=1,
+        name="coarse", rail_cells_per_fastener=3, rail_web_cells=1, track_cells_per_fastener=1,
         slab_dy=0.6, base_dy=0.3, subgrade_dy=2.5, patch_y_cells=1,
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
     ),
