@@ -57,14 +57,20 @@ def copy_bandwidth(device, nbytes=1 << 28) -> float:
 
 
 def element_bytes(model) -> int:
-    """Compulsory bytes per element pass: per element 8 node ids, 8 b and 8 γ vectors, volume,
-    length, material, hourglass coefficient, Prony offset; per node u, v read and f written;
-    Prony histories read and written."""
+    """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
+    Prony offset read (40 B) and 8 corner forces written (96 B); per node u and v read once
+    (24 B); Prony histories read and written (2 × 24 B per term); the per-class data (a few
+    hundred classes) stays in cache and is not counted."""
     M, N = model.hex_count, model.node_count
-    per_hex = 8 * 4 + 8 * 12 + 8 * 16 + 5 * 4
-    per_node = 12 * 2 + 12 * 2  # u, v read; f read-modify-write
-    prony = model.prony_history_count * 24 * 2
-    return M * per_hex + N * per_node + prony
+    return M * (40 + 96) + N * 24 + model.prony_history_count * 24 * 2
+
+
+def step_bytes(model) -> int:
+    """Compulsory bytes of a whole step: the element pass, then the integrator's gather (corner
+    forces 96 B and incidence 32 B per element; per node mass, free mask, constant force, u, v,
+    force buffers read and cleared, u and v written: 4 + 12·11 B)."""
+    M, N = model.hex_count, model.node_count
+    return element_bytes(model) + M * (96 + 32) + N * (4 + 12 * 11 + 4)
 
 
 def main(argv=None):
@@ -103,6 +109,12 @@ def main(argv=None):
 
             steps = args.steps or (200 if device.is_cuda else max(4, int(2e7 / model.hex_count)))
             timing = time_steps(pair, device, steps)
+
+            def element_pair():
+                solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force)
+                solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
+
+            kernel = time_steps(element_pair, device, steps)
             ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
             row = {
                 "material": material, "hourglass": args.hourglass, "elements": model.hex_count,
@@ -111,14 +123,21 @@ def main(argv=None):
                 "finite": bool(np.isfinite(a.node_u.numpy()).all()),
             }
             nbytes = element_bytes(model)
-            row["element_bytes_per_step"] = nbytes
-            row["achieved_bandwidth_B_per_s"] = nbytes / (timing["ms_per_step"] * 1e-3)
+            sbytes = step_bytes(model)
+            row["element_kernel_ms"] = kernel["ms_per_step"]
+            row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
+            row["element_bytes"] = nbytes
+            row["step_bytes"] = sbytes
+            row["element_bandwidth_B_per_s"] = nbytes / (kernel["ms_per_step"] * 1e-3)
+            row["step_bandwidth_B_per_s"] = sbytes / (timing["ms_per_step"] * 1e-3)
             if bw:
                 row["copy_bandwidth_B_per_s"] = bw
-                row["bandwidth_fraction"] = row["achieved_bandwidth_B_per_s"] / bw
+                row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
+                row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
             rows.append(row)
-            print(f"{material:8} {model.hex_count:>9} elements  {timing['ms_per_step']:.4f} ms/step  "
-                  f"{ups:.3g} element-updates/s", flush=True)
+            print(f"{material:8} {model.hex_count:>9} elements  step {1e3 * timing['ms_per_step']:.1f} us  "
+                  f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
+                  f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"
     write_json(out, {"benchmark": "bench_step", **env, "results": rows})
 

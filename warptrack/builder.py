@@ -41,6 +41,25 @@ class HourglassSettings:
                 raise ValueError(f"hourglass {name} = {v} is outside [0, 1]")
 
 
+def element_classes(nodes, hexes, material):
+    """Class id per element and the first element of each class: equal relative node positions
+    (rounded to 1e-9 of the model's extent) and equal material."""
+    X = nodes[hexes]
+    rel = X[:, 1:, :] - X[:, :1, :]
+    scale = float(np.ptp(nodes, axis=0).max()) or 1.0
+    key = np.concatenate([np.round(rel.reshape(len(hexes), -1) / scale, 9), material[:, None]], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return inverse.ravel(), first
+
+
+def expand_geometry(geo_c, hex_class):
+    """Per-element geometry from per-class geometry."""
+    from .mesh import HexGeometry
+
+    return HexGeometry(volume=geo_c.volume[hex_class], b=geo_c.b[hex_class], gamma=geo_c.gamma[hex_class],
+                       length=geo_c.length[hex_class], shares=geo_c.shares[hex_class])
+
+
 class ModelBuilder:
     """Assembles a :class:`~warptrack.model.Model` on the host, then uploads it."""
 
@@ -251,7 +270,13 @@ class ModelBuilder:
         """Upload the model to ``device``."""
         hourglass = hourglass or HourglassSettings()
         mesh = self.mesh
-        geo = hex_geometry(mesh.nodes, mesh.hexes)
+        # element classes: elements of identical shape (node positions relative to their first
+        # node, to 1e-9 of the model size) and material share all precomputed data; geometry and
+        # the hourglass blocks are computed once per class (structured track meshes have a few
+        # hundred classes), and the kernel reads 8 node ids and a class id per element.
+        hex_class, first = element_classes(mesh.nodes, mesh.hexes, mesh.hex_material)
+        geo_c = hex_geometry(mesh.nodes, mesh.hexes[first])
+        geo = expand_geometry(geo_c, hex_class)
         mats = self.materials
         mat_of = mesh.hex_material
         rho = np.array([m.density for m in mats])
@@ -271,7 +296,10 @@ class ModelBuilder:
         k_hg = hourglass.stiffness_coefficient * (lam + 2 * mu)[mat_of] * bb * vol / 8.0
         c_hg = hourglass.viscous_coefficient * (rho * cd)[mat_of] * vol ** (2.0 / 3.0) / 4.0
         # assumed-strain ("enhanced") hourglass stiffness blocks and their Jacobi diagonal
-        hg_blocks, hg_diag = enhanced_hourglass(mesh.nodes, mesh.hexes, vol, geo.gamma, lam[mat_of], mu[mat_of])
+        mat_c = mat_of[first]
+        hg_blocks_c, hg_diag_c = enhanced_hourglass(mesh.nodes, mesh.hexes[first], geo_c.volume, geo_c.gamma,
+                                                    lam[mat_c], mu[mat_c])
+        hg_blocks, hg_diag = hg_blocks_c[hex_class], hg_diag_c[hex_class]
 
         # Prony tables
         starts, counts, relax, g_all, tau_all = [], [], [], [], []
@@ -309,15 +337,7 @@ class ModelBuilder:
         np.add.at(start, corner_node + 1, 1)
         model.node_hex_start = arr(np.cumsum(start).astype(np.int32), wp.int32)
         model.node_hex_slot = arr(order.astype(np.int32), wp.int32)
-        # element classes: elements of identical geometry and material share their precomputed
-        # data, so the kernel reads 8 node ids and a class id per element (structured track meshes
-        # have few distinct elements); an unstructured mesh simply has one class per element.
         gamma_t = np.transpose(geo.gamma, (0, 2, 1))
-        per_elem = [geo.b.reshape(len(vol), -1), gamma_t.reshape(len(vol), -1), vol[:, None],
-                    geo.length[:, None], k_hg[:, None], c_hg[:, None], hg_blocks.reshape(len(vol), -1)]
-        class_key = np.concatenate([a / (np.abs(a).max() + 1e-300) for a in per_elem] + [mat_of[:, None]], axis=1)
-        _, first, hex_class = np.unique(np.round(class_key, 9), axis=0, return_index=True, return_inverse=True)
-        hex_class = hex_class.ravel()
         model.class_count = len(first)
         model.hex_class = arr(hex_class.astype(np.int32), wp.int32)
         model.class_b = arr(geo.b[first], wp.vec3)
