@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warp
+
+    warp.config.quiet = True  # no per-module load messages on the command line
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

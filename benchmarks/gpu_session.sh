@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# One GPU session (run from a copy of the repository on the device machine, warp installed in
+# /tmp/site): CUDA test suite, step benchmarks, the paper case. Results under $OUT.
+set -x
+export PYTHONPATH=/tmp/site PYTHONUNBUFFERED=1
+[ -d warptrack/kernels ] || cp -r kernels warptrack/kernels   # source tree importable as installed
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
+timeout ${TEST_TIMEOUT:-240} python3 -m pytest -q -m "not slow" -k "cuda or agree" -p no:cacheprovider 2>&1 | tee $OUT/tests_cuda.log | tail -25
+timeout 150 python3 benchmarks/bench_step.py --device cuda:0 --sizes 10000 100000 1000000 --materials elastic prony --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|Error|rror"
+timeout 60 python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 --materials elastic --hourglass enhanced --out $OUT/step_cuda0_enhanced.json 2>&1 | grep -E "elements|rror"
+timeout ${PAPER_TIMEOUT:-200} python3 benchmarks/bench_paper.py --device cuda:0 --run-dir /tmp/run_paper --out $OUT/paper_cuda0.json 2>&1 | tail -40
+cp /tmp/run_paper/summary.json $OUT/paper_summary.json 2>/dev/null
+cp /tmp/run_paper/figure10_histories.png /tmp/run_paper/figure11_table8.png $OUT/ 2>/dev/null
