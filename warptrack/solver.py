@@ -217,6 +217,7 @@ class ExplicitSolver:
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         self.hex_force = wp.zeros((model.hex_count, 8), dtype=wp.vec3, device=d)
+        _EMPTY_CORNERS.setdefault(d.alias, wp.zeros((0, 8), dtype=wp.vec3, device=d))  # before any capture
         self._hex_force_flat = self.hex_force.flatten()
         self._empty_vec2 = wp.zeros(0, dtype=wp.vec2, device=d)
         self._empty_vec3d = wp.zeros(0, dtype=wp.vec3d, device=d)
