@@ -138,9 +138,22 @@ def build_scenario(case: Case) -> Scenario:
 
 
 def preload(sc: Scenario, state) -> dict:
-    """Gravity preload of track and standing vehicle (static equilibrium), then set the speed."""
-    info = sc.vehicle.preload(sc.solver, state, sc.control)
-    sc.vehicle.set_speed(sc.case.speed)
+    """Gravity preload of track and standing vehicle (static equilibrium), then set the speed.
+
+    The wheelsets start with the vertical velocity v·r'(x) of the profile under them, so that at
+    t = 0 they already follow the rail top instead of striking its slope (no start-up shock)."""
+    veh = sc.vehicle
+    info = veh.preload(sc.solver, state, sc.control)
+    veh.set_speed(sc.case.speed)
+    x = veh.wheel_x()
+    h = 0.01
+    slope = (veh.irregularity_at(x + h) - veh.irregularity_at(x - h)) / (2 * h)
+    vs = state.extensions["vehicle"]
+    v = vs.v.numpy()
+    dof = np.asarray(veh.system.wheel_dof)
+    for d in np.unique(dof):  # a wheelset on two rails follows the mean of their slopes
+        v[d] = sc.case.speed * float(np.mean(slope[dof == d]))
+    vs.v.assign(v)
     return info
 
 
