@@ -1,0 +1,138 @@
+"""`warptrack run` end to end on a small coarse model (CPU), its outputs, and its failure modes.
+
+No physics reference here (tests/test_vehicle_track.py and tests/test_core.py hold those); these
+check the run's contract: files and keys, reproducibility from case.toml, refusal of bad input
+with a one-line error naming the field, checkpoints that resume bit-identically on the CPU (Warp
+CPU launches are deterministic), and a non-finite state stopping the run with the node named.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warptrack.case import CaseError, load_case
+from warptrack.cli import main
+from warptrack.runner import Recorder, ProbeSet, load_checkpoint, run_loop
+from warptrack.scenario import SUMMARY_KEYS
+
+SMALL = ["--set", "track.slabs=3", "--set", "run.duration_s=0.002", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    assert main(["run", "--out", str(out), *SMALL]) == 0
+    return out
+
+
+def test_run_writes_the_run_directory(run_dir):
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["status"] == "completed"
+    for k in SUMMARY_KEYS:
+        assert isinstance(s[k], float) and math.isfinite(s[k]), k
+    assert s["steps_done"] == s["steps"] > 0
+    for k in ("elements", "nodes", "dt_s", "wall_time_s", "hourglass_to_internal"):
+        assert s[k] is not None, k
+    data = np.load(run_dir / "histories.npz")
+    cols = list(data["columns"])
+    assert cols[0] == "time" and "u:rail" in cols and "s:ca_mortar" in cols and "wheel_force_0" in cols
+    assert data["data"].shape[1] == len(cols) and np.all(np.isfinite(data["data"]))
+    header = (run_dir / "histories.csv").read_text().splitlines()[0].split(",")
+    assert header == cols
+    for name in ("case.toml", "model.npz", "ca_mortar_plan.npz", "figure10_histories.png", "figure11_table8.png"):
+        assert (run_dir / name).exists(), name
+
+
+def test_case_toml_reproduces_the_case(run_dir):
+    case = load_case(run_dir / "case.toml")
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert case.to_toml_dict() == s["case"]
+    assert case.slabs == 3 and case.duration == 0.002
+
+
+def test_refuses_a_directory_with_another_run(run_dir, capsys):
+    assert main(["run", "--out", str(run_dir), *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--set", "track.no_such_key=1"], ["unknown key", "track.no_such_key"]),
+    (["--speed-kmh", "-10"], ["vehicle.speed_kmh", "(0, 540]"]),
+    (["--temperature-c", "55"], ["track.temperature_C", "[-20, 40]"]),
+    (["--fastener-stiffness-kN-per-mm", "0"], ["track.fastener_stiffness_kN_per_mm", "> 0"]),
+])
+def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
+    assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    for w in words:
+        assert w in err
+
+
+def test_unknown_key_in_case_file(tmp_path):
+    f = tmp_path / "case.toml"
+    f.write_text("[vehicle]\nspeed_kmh = 250\nmass = 3\n")
+    with pytest.raises(CaseError, match="vehicle.mass"):
+        load_case(f)
+
+
+def _small_model():
+    from warptrack.builder import ModelBuilder
+    from warptrack.materials import steel
+    from warptrack.solver import ExplicitSolver
+
+    b = ModelBuilder()
+    b.add_material(steel())
+    b.add_block("beam", (0, 0, 0), (1.0, 0.1, 0.1), (10, 1, 1), 0)
+    b.fix(b.add_node_set("root", where=lambda x, y, z: x < 1e-9))
+    model = b.finalize("cpu")
+    return model, ExplicitSolver(model)
+
+
+def test_checkpoint_resumes_bit_identically(tmp_path):
+    from warptrack.model import Control
+
+    model, solver = _small_model()
+    dt = solver.stable_dt()
+    probes = ProbeSet()
+    probes.add_node("tip", model.node_count - 1)
+    straight = [model.state(), model.state()]
+    straight[0].node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+    rec = Recorder(model, probes, 100)
+    r = run_loop(solver, Control(), straight[0], straight[1], dt, 400, rec, 10, tmp_path, 0.0, progress=False)
+    u_straight = r["state"].node_u.numpy()
+    # the same run, stopped at step 200 (checkpoint), then resumed
+    a, b = model.state(), model.state()
+    a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+    rec2 = Recorder(model, probes, 100)
+    first = run_loop(solver, Control(), a, b, dt, 200, rec2, 10, tmp_path, 0.0, progress=False)
+    from warptrack.runner import save_checkpoint
+
+    save_checkpoint(tmp_path / "checkpoint.npz", first["steps_done"], first["state"], rec2.to_numpy())
+    step, saved, hist = load_checkpoint(tmp_path / "checkpoint.npz")
+    c, d = model.state(), model.state()
+    c.load_numpy(saved)
+    rec3 = Recorder(model, probes, 100)
+    rec3.restore(hist)
+    second = run_loop(solver, Control(), c, d, dt, 400, rec3, 10, tmp_path, 0.0, start_step=step, progress=False)
+    np.testing.assert_array_equal(second["state"].node_u.numpy(), u_straight)
+    np.testing.assert_array_equal(rec3.to_numpy(), rec.to_numpy())
+
+
+def test_non_finite_state_stops_the_run_naming_the_node(tmp_path):
+    from warptrack.model import Control
+
+    model, solver = _small_model()
+    a, b = model.state(), model.state()
+    u = np.zeros((model.node_count, 3), np.float32)
+    u[5, 2] = np.nan
+    a.node_u.assign(u)
+    rec = Recorder(model, ProbeSet(), 10)
+    r = run_loop(solver, Control(), a, b, solver.stable_dt(), 20, rec, 10, tmp_path, 0.0, progress=False)
+    assert r["status"] == "failed"
+    assert "non-finite" in r["error"] and "node" in r["error"] and "beam" in r["error"]
+    assert (tmp_path / "checkpoint.npz").exists()  # what was computed is kept
