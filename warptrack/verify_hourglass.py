@@ -335,3 +335,7 @@ def clamped_cantilever_sequence(levels=(2, 4, 6), elements=("enhanced", "full"))
         c = (d[2] - d[1]) / (h[1] ** p - h[2] ** p)
         out[element] = dict(deflections=d, order=p, limit=d[2] + c * h[2] ** p)
     return out
+
+
+#: groups collected by ``warptrack verify``
+ALL_CASES = {"hourglass_enhanced": hourglass_cases}
