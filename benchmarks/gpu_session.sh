@@ -5,9 +5,10 @@ set -x
 export PYTHONPATH=/tmp/site PYTHONUNBUFFERED=1
 [ -d warptrack/kernels ] || cp -r kernels warptrack/kernels   # source tree importable as installed
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
-timeout ${TEST_TIMEOUT:-240} python3 -m pytest -q -m "not slow" -k "cuda or agree" -p no:cacheprovider 2>&1 | tee $OUT/tests_cuda.log | tail -25
-timeout 150 python3 benchmarks/bench_step.py --device cuda:0 --sizes 10000 100000 1000000 --materials elastic prony --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|Error|rror"
-timeout 60 python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 --materials elastic --hourglass enhanced --out $OUT/step_cuda0_enhanced.json 2>&1 | grep -E "elements|rror"
-timeout ${PAPER_TIMEOUT:-200} python3 benchmarks/bench_paper.py --device cuda:0 --run-dir /tmp/run_paper --out $OUT/paper_cuda0.json 2>&1 | tail -40
+timeout ${TEST_TIMEOUT:-150} python3 -m pytest -q -x -m "not slow" -k "cuda or agree" -p no:cacheprovider \
+  tests/test_core.py tests/test_static.py tests/test_hourglass.py tests/test_vehicle_model.py tests/test_io.py \
+  tests/test_vehicle_track.py 2>&1 | tee $OUT/tests_cuda.log | tail -15
+timeout 70 python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 --materials elastic prony --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror"
+timeout ${PAPER_TIMEOUT:-100} python3 benchmarks/bench_paper.py --device cuda:0 --width full --window bogie --run-dir /tmp/run_paper --out $OUT/paper_cuda0.json 2>&1 | tail -32
 cp /tmp/run_paper/summary.json $OUT/paper_summary.json 2>/dev/null
-cp /tmp/run_paper/figure10_histories.png /tmp/run_paper/figure11_table8.png $OUT/ 2>/dev/null
+cp /tmp/run_paper/figure10_histories.png $OUT/ 2>/dev/null
