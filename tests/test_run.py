@@ -136,3 +136,23 @@ def test_non_finite_state_stops_the_run_naming_the_node(tmp_path):
     assert r["status"] == "failed"
     assert "non-finite" in r["error"] and "node" in r["error"] and "beam" in r["error"]
     assert (tmp_path / "checkpoint.npz").exists()  # what was computed is kept
+
+
+def test_usd_stage_has_the_track_and_the_vehicle(tmp_path):
+    """`--usd`: the stage holds a mesh per part and the vehicle's bodies, time-sampled at the
+    snapshot times (simulated seconds), with Z up and metres as units."""
+    from pxr import Usd, UsdGeom
+
+    out = tmp_path / "usd"
+    assert main(["run", "--out", str(out), *SMALL, "--usd", "--set", "run.snapshot_every=200"]) == 0
+    stage = Usd.Stage.Open(str(out / "snapshots.usd"))
+    paths = {str(p.GetPath()) for p in stage.Traverse()}
+    for part in ("rail", "slab", "ca_mortar", "lug_boss", "base"):
+        assert f"/warptrack/parts/{part}" in paths
+    for body in ("car_body", "bogie_front", "wheelset_1", "wheelset_4"):
+        assert f"/warptrack/vehicle/{body}" in paths
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    snaps = np.load(out / "snapshots.npz")
+    points = UsdGeom.Mesh(stage.GetPrimAtPath("/warptrack/parts/rail")).GetPointsAttr()
+    assert len(points.GetTimeSamples()) == len(snaps["time"]) >= 2

@@ -345,23 +345,40 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         from .io.snapshots import SnapshotRecorder
 
         every = max(case.record_every, (every // case.record_every) * case.record_every)
-        snaps = SnapshotRecorder(model, every=every, capacity=sc.steps // every + 2)
-        snaps.record(a)  # the first record sizes the stress buffer outside any graph capture
+        cap = sc.steps // every + 2
+        snaps = SnapshotRecorder(model, every=every, capacity=cap)
+        # vehicle DOFs and position at the snapshot times, copied on the device (no host sync)
+        body_q = wp.zeros(cap * 10, dtype=wp.float64, device=model.device)
+        body_x = wp.zeros(cap, dtype=wp.float64, device=model.device)
+        slot = [0]
+
+        def snapshot(state):
+            if slot[0] < cap:
+                vs = state.extensions["vehicle"]
+                wp.copy(body_q, vs.q, dest_offset=10 * slot[0], count=10)
+                wp.copy(body_x, vs.x, dest_offset=slot[0], count=1)
+            snaps.record(state)
+            slot[0] += 1
+
+        snapshot(a)  # the first record sizes the stress buffer outside any graph capture
 
         def on_record(state, n):
             if n % every == 0:
-                snaps.record(state)
+                snapshot(state)
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record)
     rows = recorder.to_numpy()
     if snaps is not None:
         data = snaps.to_numpy()
+        k = min(slot[0], cap)
+        data.bodies = sc_mod.vehicle_bodies(sc, body_q.numpy().reshape(cap, 10)[:k], body_x.numpy()[:k])
         data.save(out / "snapshots.npz")
         if case.usd:
             from .io.usd import write_usd
 
-            write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale)
+            write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale, bodies=data.bodies,
+                      body_half_extents=sc_mod.VEHICLE_BODY_HALF_EXTENTS)
     write_histories(out, recorder.columns, rows)
     maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
     centroids = model.mesh.nodes[model.mesh.hexes[ca_hexes]].mean(axis=1)

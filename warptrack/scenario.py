@@ -63,6 +63,7 @@ class Scenario:
     x_lead_end: float
     dt: float
     steps: int
+    vehicle_params: object = None
     build_s: float = 0.0
 
 
@@ -134,7 +135,8 @@ def build_scenario(case: Case) -> Scenario:
     steps = int(math.ceil((x_lead_end - x_lead_start) / case.speed / dt))
     return Scenario(case=case, model=model, info=info, solver=solver, control=control, vehicle=vehicle,
                     probe=probe, profile=profile, probes=probes, extras=extras, x_lead_start=x_lead_start,
-                    x_lead_end=x_lead_end, dt=dt, steps=steps, build_s=time.perf_counter() - t0)
+                    x_lead_end=x_lead_end, dt=dt, steps=steps, vehicle_params=params,
+                    build_s=time.perf_counter() - t0)
 
 
 def preload(sc: Scenario, state) -> dict:
@@ -212,3 +214,37 @@ def summarize(sc: Scenario, columns: list[str], rows: np.ndarray, u_ref: np.ndar
                                 "x_from_centre_m": [float(v) for v in prof.distance_from_centre],
                                 "displacement_mm": disp, "stress_kPa": stress}
     return out
+
+
+#: display sizes of the vehicle's bodies in USD stages (half extents [m]; not used in the model)
+VEHICLE_BODY_HALF_EXTENTS = {"car_body": (12.5, 1.6, 1.5), "bogie_front": (1.6, 1.2, 0.3),
+                             "bogie_rear": (1.6, 1.2, 0.3)}
+VEHICLE_BODY_HEIGHTS = {"car_body": 2.2, "bogie": 0.45}  # above the wheel centres [m], display only
+
+
+def vehicle_bodies(sc: Scenario, q: np.ndarray, x_lead: np.ndarray):
+    """Rigid-body tracks of the vehicle at the snapshot times: car body, two bogies and four
+    wheelsets; origin = travel along x at display heights above the rail top, displacement = the
+    DOFs' heave, pitch = −β (the USD convention turns +x towards −z for a positive angle; the
+    vehicle's β is nose-up positive)."""
+    from .io.snapshots import RigidBodyTracks
+
+    params = sc.vehicle_params
+    lv, lb, R = params.half_bogie_distance, params.half_wheelbase, params.wheel_radius
+    y = float(sc.info.rails[-1].y) if sc.case.model_width == "half" else 0.0
+    z_wheel = float(sc.info.geometry.z_rail_top) + R
+    names = ["car_body", "bogie_front", "bogie_rear", "wheelset_1", "wheelset_2", "wheelset_3", "wheelset_4"]
+    dx = np.array([lv + lb, lb, 2 * lv + lb, 0.0, 2 * lb, 2 * lv, 2 * lv + 2 * lb])
+    dz = np.array([VEHICLE_BODY_HEIGHTS["car_body"], VEHICLE_BODY_HEIGHTS["bogie"], VEHICLE_BODY_HEIGHTS["bogie"],
+                   0, 0, 0, 0])
+    heave = q[:, [0, 2, 4, 6, 7, 8, 9]]
+    pitch = np.zeros_like(heave)
+    pitch[:, :3] = -q[:, [1, 3, 5]]
+    K = len(x_lead)
+    origin = np.zeros((K, 7, 3))
+    origin[:, :, 0] = x_lead[:, None] - dx[None, :]
+    origin[:, :, 1] = y
+    origin[:, :, 2] = z_wheel + dz[None, :]
+    disp = np.zeros((K, 7, 3))
+    disp[:, :, 2] = heave
+    return RigidBodyTracks(names=names, origin=origin, displacement=disp, pitch=pitch)
