@@ -16,7 +16,7 @@ Finite Elements*, §8.4; Belytschko & Bindeman, CMAME 105 (1993) 225–260; Puso
 
 import warp as wp
 
-from .hourglass import enhanced_resultants
+from .hourglass import enhanced_mean_diagonal, enhanced_resultants
 
 wp.set_module_options({"enable_backward": False})
 
@@ -234,6 +234,57 @@ def eval_hex8_force(
     elif hourglass_mode == HOURGLASS_ENHANCED:
         # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
         Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
+
+    # a Prony material relaxes its hourglass resultants like its stress: the same recursion on
+    # the increments dQ = K dq, kept in the element's history slots after its stress terms
+    if count > 0 and (hourglass_mode == HOURGLASS_STIFFNESS or hourglass_mode == HOURGLASS_ENHANCED):
+        start = material_prony_start[mat]
+        offset = hex_prony_offset[e] + count
+        dQ0 = khg * (increment_scale * qd0)
+        dQ1 = khg * (increment_scale * qd1)
+        dQ2 = khg * (increment_scale * qd2)
+        dQ3 = khg * (increment_scale * qd3)
+        k_arm = khg  # arm stiffness for the energy account (exact for the stiffness form)
+        if hourglass_mode == HOURGLASS_ENHANCED:
+            dQ0, dQ1, dQ2, dQ3, unused = enhanced_resultants(
+                class_hourglass_enhanced, c, increment_scale * qd0, increment_scale * qd1,
+                increment_scale * qd2, increment_scale * qd3)
+            k_arm = enhanced_mean_diagonal(class_hourglass_enhanced, c)
+        gsum_hg = float(0.0)
+        H0 = wp.vec3(0.0)
+        H1 = wp.vec3(0.0)
+        H2 = wp.vec3(0.0)
+        H3 = wp.vec3(0.0)
+        arm_energy = float(0.0)
+        arm_diss = float(0.0)
+        for i in range(count):
+            gi = prony_g[start + i]
+            x = dt / prony_tau[start + i]
+            decay = wp.exp(-x)
+            fac = gi * prony_factor(x)
+            ha = hex_prony_in[offset + 2 * i]
+            hb = hex_prony_in[offset + 2 * i + 1]
+            h0 = decay * wp.vec3(ha[0], ha[1], ha[2]) + fac * dQ0
+            h1 = decay * wp.vec3(ha[3], ha[4], ha[5]) + fac * dQ1
+            h2 = decay * wp.vec3(hb[0], hb[1], hb[2]) + fac * dQ2
+            h3 = decay * wp.vec3(hb[3], hb[4], hb[5]) + fac * dQ3
+            hex_prony_out[offset + 2 * i] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
+            hex_prony_out[offset + 2 * i + 1] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
+            H0 += h0
+            H1 += h1
+            H2 += h2
+            H3 += h3
+            gsum_hg += gi
+            if gi > 0.0:
+                w = (wp.dot(h0, h0) + wp.dot(h1, h1) + wp.dot(h2, h2) + wp.dot(h3, h3)) / (gi * k_arm)
+                arm_energy += 0.5 * w
+                arm_diss += w * dt / prony_tau[start + i]
+        Q0 = (1.0 - gsum_hg) * Q0 + H0
+        Q1 = (1.0 - gsum_hg) * Q1 + H1
+        Q2 = (1.0 - gsum_hg) * Q2 + H2
+        Q3 = (1.0 - gsum_hg) * Q3 + H3
+        energy_hg = (1.0 - gsum_hg) * energy_hg + arm_energy
+        diss_hg += arm_diss
 
     gather = hex_force_out.shape[0] > 0
     for a in range(8):

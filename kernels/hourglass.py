@@ -35,3 +35,12 @@ def enhanced_resultants(
     Q3 = k33 * q3
     energy = 0.5 * (wp.dot(q0, Q0) + wp.dot(q1, Q1) + wp.dot(q2, Q2) + wp.dot(q3, Q3))
     return Q0, Q1, Q2, Q3, energy
+
+
+@wp.func
+def enhanced_mean_diagonal(class_hourglass_enhanced: wp.array2d(dtype=wp.mat33), c: int):
+    """Mean diagonal entry of the 12 × 12 assumed-strain stiffness [N/m] of class ``c``: the arm
+    stiffness used to account the energy of relaxing hourglass resultants (an approximation)."""
+    t = (wp.trace(class_hourglass_enhanced[c, 0]) + wp.trace(class_hourglass_enhanced[c, 1])
+         + wp.trace(class_hourglass_enhanced[c, 2]) + wp.trace(class_hourglass_enhanced[c, 6]))
+    return t / 12.0

@@ -310,7 +310,8 @@ class ModelBuilder:
             g_all += list(m.prony_g)
             tau_all += list(m.prony_tau)
         counts = np.array(counts, dtype=np.int64)
-        per_hex = counts[mat_of]
+        # per term: the stress history (1 slot) and the hourglass resultants' history (2 slots)
+        per_hex = 3 * counts[mat_of]
         offset = np.where(per_hex > 0, np.cumsum(per_hex) - per_hex, -1)
 
         model = Model(device)

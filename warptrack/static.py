@@ -61,8 +61,10 @@ def assemble_stiffness(model, hourglass: str = "stiffness", dt: float = math.inf
     Ke += (V * k_mu)[:, None, None, None, None] * (
         np.einsum("mab,ij->maibj", bb, np.eye(3)) + np.einsum("maj,mbi->maibj", b, b))
     G = geo.gamma  # [M, 4, 8]
+    # the hourglass resultants of a Prony material relax like its (deviatoric) stress
+    hg_fac = fac[:, 1][mat_of]
     if hourglass in ("stiffness", "viscous"):
-        k_hg = model.host["hex_hourglass_stiffness"]
+        k_hg = model.host["hex_hourglass_stiffness"] * (hg_fac if hourglass == "stiffness" else 1.0)
         Ke += k_hg[:, None, None, None, None] * np.einsum("mka,mkb,ij->maibj", G, G, np.eye(3))
     elif hourglass == "enhanced":
         blocks = model.host.get("hex_hourglass_enhanced")
@@ -74,7 +76,7 @@ def assemble_stiffness(model, hourglass: str = "stiffness", dt: float = math.inf
             Kq[:, p, q] = blocks[:, s]
             if p != q:
                 Kq[:, q, p] = np.transpose(blocks[:, s], (0, 2, 1))
-        Ke += np.einsum("mpa,mpqij,mqb->maibj", G, Kq, G)
+        Ke += hg_fac[:, None, None, None, None] * np.einsum("mpa,mpqij,mqb->maibj", G, Kq, G)
     dofs = (3 * mesh.hexes[:, :, None] + np.arange(3)[None, None, :]).reshape(M, 24)
     rows = np.repeat(dofs, 24, axis=1).ravel()
     cols = np.tile(dofs, (1, 24)).ravel()
