@@ -330,14 +330,15 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         echo(f"resuming at step {start_step}")
     b.assign(a)
     check, samples = _energy_sampler(sc.solver)
-    check(a)
-    # compile before timing: one step on copies
+    # compile before timing: one step on copies; its energies (the element energies of the
+    # preloaded state: a static solve does not write them) are the balance's baseline
     t0 = time.perf_counter()
     c, d = model.state(record_stress=True), model.state(record_stress=True)
     c.assign(a)
     sc.solver.step(c, d, sc.control, sc.dt)
     wp.synchronize_device(model.device)
     t_compile = time.perf_counter() - t0
+    check(d)
     del c, d
     snaps, on_record = None, None
     every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
