@@ -28,15 +28,19 @@ def eval_absorbing_force(
     node_u: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     face_energy_in: wp.array(dtype=wp.vec2d),
+    face_damper_in: wp.array(dtype=wp.vec3),
     # Step scalars:
     dt: float,
     damping_on: int,
     # State out:
     face_energy_out: wp.array(dtype=wp.vec2d),
+    face_damper_out: wp.array(dtype=wp.vec3),
     node_f: wp.array(dtype=wp.vec3),
 ):
     """Dashpot (and spring) forces of one face, a quarter to each node [N]; ``face_energy`` =
-    (stored spring energy at u_n, accumulated dashpot dissipation) [J]."""
+    (stored spring energy at u_n, accumulated dashpot dissipation) [J]. The dashpot force of
+    each corner (``face_damper``, 4 per face) works on v_n = (v_{n−1/2} + v_{n+1/2})/2: half of
+    its work is booked in its step, half in the next."""
     k = wp.tid()
     n = face_normal[k]
     quarter = 0.25 * face_area[k]
@@ -53,7 +57,9 @@ def eval_absorbing_force(
         fd = -quarter * (imp[0] * vn + imp[1] * (v - vn))
         fs = -quarter * (spr[0] * wn + spr[1] * (w - wn))
         wp.atomic_add(node_f, i, fd + fs)
-        diss -= wp.dot(fd, v) * dt
+        if face_energy_out.shape[0] > 0:
+            diss -= 0.5 * wp.dot(fd + face_damper_in[4 * k + j], v) * dt
+            face_damper_out[4 * k + j] = fd
         stored -= 0.5 * wp.dot(fs, w)
     if face_energy_out.shape[0] > 0:
         face_energy_out[k] = wp.vec2d(wp.float64(stored), face_energy_in[k][1] + wp.float64(diss))

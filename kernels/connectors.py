@@ -35,16 +35,21 @@ def eval_connector_force(
     node_u: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     connector_energy_in: wp.array(dtype=wp.vec2d),
+    connector_dv_in: wp.array(dtype=wp.vec3),
     # Step scalars:
     dt: float,
     damping_on: int,
     # State out:
     connector_force_out: wp.array(dtype=wp.vec3),
     connector_energy_out: wp.array(dtype=wp.vec2d),
+    connector_dv_out: wp.array(dtype=wp.vec3),
     node_f: wp.array(dtype=wp.vec3),
 ):
     """Connector force [N] (b relative to a, tension positive) into ``connector_force_out``;
-    ``connector_energy`` = (stored spring energy at u_n, accumulated dashpot dissipation) [J]."""
+    ``connector_energy`` = (stored spring energy at u_n, accumulated dashpot dissipation) [J].
+    The dashpot force of step n, c·Δv_{n−1/2}, works on Δv_n = (Δv_{n−1/2} + Δv_{n+1/2})/2 (as
+    the integrator counts work): half is booked now, half at the next step from the relative
+    velocity kept in ``connector_dv``."""
     k = wp.tid()
     a = connector_node_a[k]
     b = connector_node_b[k]
@@ -65,5 +70,6 @@ def eval_connector_force(
     if connector_force_out.shape[0] > 0:
         connector_force_out[k] = f
     if connector_energy_out.shape[0] > 0:
-        d = connector_energy_in[k][1] + wp.float64(c * wp.dot(dv, dv) * dt)
+        d = connector_energy_in[k][1] + wp.float64(0.5 * c * wp.dot(dv + connector_dv_in[k], dv) * dt)
+        connector_dv_out[k] = dv
         connector_energy_out[k] = wp.vec2d(wp.float64(0.5 * wp.dot(fk, du)), d)

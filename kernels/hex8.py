@@ -96,9 +96,11 @@ def eval_hex8_force(
     prony_tau: wp.array(dtype=float),
     # State in:
     node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     hex_prony_in: wp.array(dtype=vec6),
     hex_dissipation_in: wp.array(dtype=wp.vec3d),
+    hex_bulk_pressure_in: wp.array(dtype=float),
     # Control / step scalars:
     dt: float,
     increment_scale: float,
@@ -110,6 +112,7 @@ def eval_hex8_force(
     hex_prony_out: wp.array(dtype=vec6),
     hex_energy_out: wp.array(dtype=wp.vec2),
     hex_dissipation_out: wp.array(dtype=wp.vec3d),
+    hex_bulk_pressure_out: wp.array(dtype=float),
     hex_stress_out: wp.array(dtype=vec6),
     hex_force_out: wp.array2d(dtype=wp.vec3),
     node_f: wp.array(dtype=wp.vec3),
@@ -118,11 +121,14 @@ def eval_hex8_force(
     (M, 8) when that array is not empty (the integrator gathers it per node: deterministic, no
     atomics), otherwise subtracted atomically from ``node_f``.
 
+    ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo) or empty.
     ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
     ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
     displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
     ``dt`` [s] is the time increment of the Prony recursion. Energies (if the arrays are not empty):
     ``hex_energy_out`` = (stored strain energy, stored hourglass energy) [J];
+    ``hex_bulk_pressure`` = the bulk-viscosity pressure of the step [Pa] (its work is counted half
+    in this step and half in the next, on v_n);
     ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
     """
     e = wp.tid()
@@ -142,9 +148,21 @@ def eval_hex8_force(
     qd1 = wp.vec3(0.0)
     qd2 = wp.vec3(0.0)
     qd3 = wp.vec3(0.0)
+    # displacements relative to corner 0 (Σ b_a = Σ γ_a = 0: a rigid translation drops out):
+    # the float32 difference of nearby values is exact, and with the integrator's remainders it
+    # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
+    # Σ u_a ⊗ b_a of the absolute values would round the translation into stress noise
+    n0 = hex_nodes[e, 0]
+    u_0 = node_u[n0]
+    with_lo = node_u_lo.shape[0] > 0
+    lo_0 = wp.vec3(0.0)
+    if with_lo:
+        lo_0 = node_u_lo[n0]
     for a in range(8):
         n = hex_nodes[e, a]
-        u = node_u[n]
+        u = node_u[n] - u_0
+        if with_lo:
+            u += node_u_lo[n] - lo_0
         v = node_v[n]
         b = class_b[c, a]
         g = class_gamma[c, a]
@@ -209,7 +227,13 @@ def eval_hex8_force(
         if evol < 0.0:
             pbv -= rho * (bulk_quadratic * le * evol) * (bulk_quadratic * le * evol)
         sigma += pbv * wp.identity(n=3, dtype=float)
-        diss_bulk = pbv * evol * vol * dt
+        # the work of step n's viscous force is counted on v_n = (v_{n-1/2} + v_{n+1/2})/2, as the
+        # integrator counts work: half now (on v_{n-1/2}), half at the next step (the pressure is
+        # kept). A one-sided count p(v_{n-1/2})·v_{n-1/2} books energy that a mode near the
+        # highest frequency (v flipping sign each step) never gives up.
+        if hex_bulk_pressure_out.shape[0] > 0:
+            diss_bulk = 0.5 * (pbv + hex_bulk_pressure_in[e]) * evol * vol * dt
+            hex_bulk_pressure_out[e] = pbv
 
     # hourglass resultants
     Q0 = wp.vec3(0.0)

@@ -8,6 +8,14 @@ element forces gathered from the per-corner buffer through the node → corner i
 constant nodal force (the preload reactions of an absorbing boundary, for example), g gravity
 [m/s²] and α a mass-proportional damping rate [1/s] (dynamic relaxation). A DOF with free mask 0
 keeps zero velocity and its current displacement.
+
+Displacements are float32 with a float32 remainder per component (compensated summation): the
+update u + Δt v is formed in float64 from (u, remainder) and split again into the nearest
+float32 and what it leaves out. Without it a node under a static settlement of millimetres
+cannot move by less than one float32 ulp (~5e-10 m at 5 mm) per step: at Δt ≈ 1.5 µs any
+velocity below ~3e-4 m/s stalls, the force keeps working while the position stands still, and
+the energy balance drifts (the far field of a preloaded subgrade lives exactly there). Every
+force kernel still reads the float32 displacement; the remainder only feeds the integrator.
 """
 
 import warp as wp
@@ -26,6 +34,7 @@ def integrate_nodes(
     hex_force: wp.array(dtype=wp.vec3),
     # State in:
     node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     node_work_in: wp.array(dtype=wp.vec3d),
     time_in: wp.array(dtype=wp.float64),
@@ -38,6 +47,7 @@ def integrate_nodes(
     node_f_ext: wp.array(dtype=wp.vec3),
     # State out:
     node_u_out: wp.array(dtype=wp.vec3),
+    node_u_lo_out: wp.array(dtype=wp.vec3),
     node_v_out: wp.array(dtype=wp.vec3),
     node_work_out: wp.array(dtype=wp.vec3d),
     time_out: wp.array(dtype=wp.float64),
@@ -62,7 +72,10 @@ def integrate_nodes(
     node_f_ext[i] = wp.vec3(0.0)
     v_new = wp.cw_mul(v + dt * a, free)
     node_v_out[i] = v_new
-    node_u_out[i] = node_u[i] + dt * v_new
+    u_hi = wp.vec3d(node_u[i]) + wp.vec3d(node_u_lo[i]) + wp.float64(dt) * wp.vec3d(v_new)
+    u_new = wp.vec3(u_hi)
+    node_u_out[i] = u_new
+    node_u_lo_out[i] = wp.vec3(u_hi - wp.vec3d(u_new))
     if node_work_out.shape[0] > 0:
         v_mid = 0.5 * (v + v_new)
         w = node_work_in[i]

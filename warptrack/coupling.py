@@ -291,15 +291,16 @@ def _self_weight(solver, state, control, tol, method="auto"):
         return np.zeros((solver.model.node_count, 3))
     tmp = solver.model.state(track_energy=False)
     solve_static_with_loads(solver, state, tmp, control, None, tol=tol, method=method)
-    return tmp.node_u.numpy().astype(np.float64)
+    return tmp.displacement()
 
 
 def _reset_track(state, u):
     """Put the track of ``state`` at rest at displacement ``u`` [m] with cleared histories."""
-    state.node_u.assign(np.asarray(u, dtype=np.float32))
+    state.set_displacement(u)
     state.node_v.zero_()
-    for arr in (state.hex_energy, state.hex_dissipation, state.node_work, state.connector_energy,
-                state.face_energy, state.connector_force):
+    for arr in (state.hex_energy, state.hex_dissipation, state.hex_bulk_pressure, state.node_work,
+                state.connector_energy, state.face_energy, state.connector_force, state.connector_dv,
+                state.face_damper):
         arr.zero_()
 
 
@@ -574,7 +575,7 @@ class VehicleCoupling:
             extra = self.rail_loads(loads, model.node_count)
             solves.append(solve_static_with_loads(solver, state, tmp, control, extra, tol=tol,
                                                   method=static_method))
-            u = tmp.node_u.numpy().astype(np.float64)
+            u = tmp.displacement()
             rail_z = self.rail_height(u)
             q, new_loads = static_on_rail(s, rail_z)
             change = np.max(np.abs(new_loads - loads)) / np.max(loads)
@@ -600,7 +601,7 @@ class VehicleCoupling:
         static wheel deflection included). Needs :meth:`preload` first."""
         if self.node_u_reference is None:
             raise ValueError("train_induced_displacement: call preload() first")
-        return state.node_u.numpy().astype(np.float64) - self.node_u_reference
+        return state.displacement() - self.node_u_reference
 
 
 # -- a moving constant load -----------------------------------------------------------------------
@@ -676,14 +677,14 @@ class MovingLoad:
         info = solve_static_with_loads(solver, state, tmp, control,
                                        self.node_loads(model.node_count, 0.0), tol=tol,
                                        method=static_method)
-        _reset_track(state, tmp.node_u.numpy())
+        _reset_track(state, tmp.displacement())
         return info
 
     def train_induced_displacement(self, state) -> np.ndarray:
         """u − u(self-weight) [m], shape [N, 3]."""
         if self.node_u_reference is None:
             raise ValueError("train_induced_displacement: call preload() first")
-        return state.node_u.numpy().astype(np.float64) - self.node_u_reference
+        return state.displacement() - self.node_u_reference
 
 
 # -- host-side CG for CPU devices -----------------------------------------------------------------
@@ -742,7 +743,7 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
               + model.host["node_mass"][:, None] * np.asarray(control.gravity)[None, :])
     if node_loads is not None:
         f_ext += np.asarray(node_loads)
-    u0 = state_in.node_u.numpy().astype(np.float64)
+    u0 = state_in.displacement()
     r = (neg_internal(u_dev=state_in.node_u) + f_ext) * free
     dinv = solver._jacobi_inverse().numpy().astype(np.float64)
     b_norm = np.linalg.norm(r)
@@ -766,6 +767,6 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
         rz = rz_new
         it += 1
     state_out.time.assign(state_in.time.numpy())
-    state_out.node_u.assign((u0 + du).astype(np.float32))
+    state_out.set_displacement(u0 + du)
     state_out.node_v.zero_()
     return {"iterations": it, "residual": float(res), "tolerance": float(atol)}

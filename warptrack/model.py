@@ -95,13 +95,18 @@ class State:
     """Everything that changes from step to step (displacements, velocities, histories, energies).
 
     Attributes:
-        node_u: displacement u_n [m] (N, vec3).
+        node_u: displacement u_n [m] (N, vec3), float32 nearest to the exact value.
+        node_u_lo: what ``node_u`` leaves out of u_n [m] (N, vec3): the compensated-summation
+            remainder of the integrator (below one float32 ulp of ``node_u``; read by no force
+            kernel). :meth:`set_displacement` writes both from a float64 field.
         node_v: velocity v_{n−1/2} [m/s] (N, vec3).
         time: simulated time [s] (1, float64), kept on the device.
         hex_prony: Prony history stresses h_i [Pa] (model.prony_history_count, vec6).
         hex_energy: (stored strain energy, stored hourglass energy) [J] per element (M, vec2), or empty.
         hex_dissipation: accumulated (bulk viscosity, Prony, viscous hourglass) dissipation [J]
             (M, vec3d), or empty.
+        hex_bulk_pressure: bulk-viscosity pressure of the last step [Pa] (M, float), or empty: the
+            second half of its work is booked at the next step.
         hex_stress: Cauchy stress (xx, yy, zz, yz, xz, xy) [Pa] (M, vec6), or empty.
         node_work: accumulated (external work, mass-damping dissipation) [J] and kinetic energy [J]
             (N, vec3d), or empty.
@@ -110,6 +115,9 @@ class State:
             or empty.
         face_energy: (stored spring energy, accumulated dashpot dissipation) [J] of the absorbing
             faces (F, vec2d), or empty.
+        connector_dv: relative velocity of each connector's last step [m/s] (C, vec3), or empty.
+        face_damper: dashpot force of each absorbing-face corner in the last step [N] (4F, vec3),
+            or empty (both for the dissipation account: see the kernels).
     """
 
     def __init__(self, model: Model, track_energy: bool = True, record_stress: bool = False):
@@ -118,20 +126,35 @@ class State:
         e = 1 if track_energy else 0
         self.track_energy = track_energy
         self.node_u = wp.zeros(N, dtype=wp.vec3, device=d)
+        self.node_u_lo = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_v = wp.zeros(N, dtype=wp.vec3, device=d)
         self.time = wp.zeros(1, dtype=wp.float64, device=d)
         self.hex_prony = wp.zeros(model.prony_history_count, dtype=vec6, device=d)
         self.hex_energy = wp.zeros(M * e, dtype=wp.vec2, device=d)
         self.hex_dissipation = wp.zeros(M * e, dtype=wp.vec3d, device=d)
+        self.hex_bulk_pressure = wp.zeros(M * e, dtype=float, device=d)
         self.hex_stress = wp.zeros(M if record_stress else 0, dtype=vec6, device=d)
         self.node_work = wp.zeros(N * e, dtype=wp.vec3d, device=d)
         self.connector_force = wp.zeros(C, dtype=wp.vec3, device=d)
         self.connector_energy = wp.zeros(C * e, dtype=wp.vec2d, device=d)
         self.face_energy = wp.zeros(F * e, dtype=wp.vec2d, device=d)
+        self.connector_dv = wp.zeros(C * e, dtype=wp.vec3, device=d)
+        self.face_damper = wp.zeros(4 * F * e, dtype=wp.vec3, device=d)
         self.extensions: dict = {}
         for ext in model.extensions.values():
             if hasattr(ext, "init_state"):
                 ext.init_state(self)
+
+    def set_displacement(self, u) -> None:
+        """Set u [m] (N×3, any float dtype) keeping float64 input exact to float32 + remainder."""
+        u = np.asarray(u).reshape(-1, 3)
+        u32 = u.astype(np.float32)
+        self.node_u.assign(u32)
+        self.node_u_lo.assign((u.astype(np.float64) - u32.astype(np.float64)).astype(np.float32))
+
+    def displacement(self) -> np.ndarray:
+        """u [m] (N×3, float64): the float32 value plus its remainder (host copy)."""
+        return self.node_u.numpy().astype(np.float64) + self.node_u_lo.numpy().astype(np.float64)
 
     def arrays(self) -> dict[str, wp.array]:
         """All device arrays of the state, by name (extensions' arrays included)."""

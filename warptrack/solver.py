@@ -60,11 +60,18 @@ class SolverConfig:
 
 def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
-                     dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None):
+                     dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
+                     bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (M, 8) if given (gathered
-    by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]."""
+    by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
+    (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
+    account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
+    is the displacement's remainder, or None for a plain float32 field."""
     if hex_force is None:
-        hex_force = _EMPTY_CORNERS.setdefault(model.device.alias, wp.zeros((0, 8), dtype=wp.vec3, device=model.device))
+        hex_force = _empty(model, (0, 8), wp.vec3)
+    bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
+    bulk_pressure_out = _empty(model, 0, float) if bulk_pressure_out is None else bulk_pressure_out
+    node_u_lo = _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo
     if model.hex_count == 0:
         return
     wp.launch(
@@ -77,48 +84,64 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
             model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
             model.material_prony_start, model.material_prony_count, model.material_relax,
             model.prony_g, model.prony_tau,
-            node_u, node_v, prony_in, dissipation_in,
+            node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
             float(dt), float(increment_scale), int(hourglass_mode), float(bulk_linear),
             float(bulk_quadratic), int(dynamic),
         ],
-        outputs=[prony_out, energy_out, dissipation_out, stress_out, hex_force, node_f],
+        outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
         device=model.device,
     )
 
 
-_EMPTY_CORNERS: dict = {}
+_EMPTY: dict = {}
+
+
+def _empty(model: Model, shape, dtype) -> wp.array:
+    """A cached empty array of the model's device (an unused optional kernel argument)."""
+    key = (model.device.alias, shape, dtype)
+    if key not in _EMPTY:
+        _EMPTY[key] = wp.zeros(shape, dtype=dtype, device=model.device)
+    return _EMPTY[key]
 
 
 def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, force_out,
-                          energy_out, node_f):
-    """Spring–dashpot forces of all connectors, added to ``node_f`` [N]."""
+                          energy_out, node_f, dv_in=None, dv_out=None):
+    """Spring–dashpot forces of all connectors, added to ``node_f`` [N]. ``dv_in/out``
+    (State.connector_dv) carry the relative velocity between steps for the dashpot account."""
     if model.connector_count == 0:
         return
+    dv_in = _empty(model, 0, wp.vec3) if dv_in is None else dv_in
+    dv_out = _empty(model, 0, wp.vec3) if dv_out is None else dv_out
     wp.launch(
         k_connectors.eval_connector_force,
         dim=model.connector_count,
         inputs=[
             model.connector_node_a, model.connector_node_b, model.connector_axis,
             model.connector_stiffness, model.connector_damping,
-            node_u, node_v, energy_in, float(dt), int(damping_on),
+            node_u, node_v, energy_in, dv_in, float(dt), int(damping_on),
         ],
-        outputs=[force_out, energy_out, node_f],
+        outputs=[force_out, energy_out, dv_out, node_f],
         device=model.device,
     )
 
 
-def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f):
-    """Absorbing-boundary tractions of all faces, added to ``node_f`` [N]."""
+def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f,
+                          damper_in=None, damper_out=None):
+    """Absorbing-boundary tractions of all faces, added to ``node_f`` [N]. ``damper_in/out``
+    (State.face_damper) carry the corner dashpot forces between steps for the account."""
     if model.face_count == 0:
         return
+    damper_in = _empty(model, 0, wp.vec3) if damper_in is None else damper_in
+    damper_out = _empty(model, 0, wp.vec3) if damper_out is None else damper_out
     wp.launch(
         k_absorbing.eval_absorbing_force,
         dim=model.face_count,
         inputs=[
             model.face_nodes, model.face_normal, model.face_area, model.face_impedance,
-            model.face_spring, model.node_u_ref, node_u, node_v, energy_in, float(dt), int(damping_on),
+            model.face_spring, model.node_u_ref, node_u, node_v, energy_in, damper_in, float(dt),
+            int(damping_on),
         ],
-        outputs=[energy_out, node_f],
+        outputs=[energy_out, damper_out, node_f],
         device=model.device,
     )
 
@@ -149,10 +172,10 @@ def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: 
         inputs=[
             model.node_mass, model.node_free, model.node_f_const, model.node_hex_start,
             model.node_hex_slot, hex_force_corners,
-            state_in.node_u, state_in.node_v, state_in.node_work, state_in.time,
+            state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), node_f, node_f_ext,
         ],
-        outputs=[state_out.node_u, state_out.node_v, state_out.node_work, state_out.time],
+        outputs=[state_out.node_u, state_out.node_u_lo, state_out.node_v, state_out.node_work, state_out.time],
         device=model.device,
     )
 
@@ -217,7 +240,8 @@ class ExplicitSolver:
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         self.hex_force = wp.zeros((model.hex_count, 8), dtype=wp.vec3, device=d)
-        _EMPTY_CORNERS.setdefault(d.alias, wp.zeros((0, 8), dtype=wp.vec3, device=d))  # before any capture
+        for shape, dtype in (((0, 8), wp.vec3), (0, float), (0, wp.vec3)):
+            _empty(model, shape, dtype)  # allocated here, never inside a graph capture
         self._hex_force_flat = self.hex_force.flatten()
         self._empty_vec2 = wp.zeros(0, dtype=wp.vec2, device=d)
         self._empty_vec3d = wp.zeros(0, dtype=wp.vec3d, device=d)
@@ -283,6 +307,7 @@ class ExplicitSolver:
             state_in.node_v, state_in.hex_prony, state_in.hex_dissipation, dt, dt,
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
+            state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
         )
 
     # -- one explicit step -------------------------------------------------------------------
@@ -292,9 +317,10 @@ class ExplicitSolver:
         model = self.model
         self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
-                              state_out.connector_force, state_out.connector_energy, self.node_f)
+                              state_out.connector_force, state_out.connector_energy, self.node_f,
+                              state_in.connector_dv, state_out.connector_dv)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
-                              state_out.face_energy, self.node_f)
+                              state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
@@ -399,13 +425,16 @@ class ExplicitSolver:
         if method not in ("cg", "direct"):
             raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
         if method == "direct":
-            x = self._direct_solve(s["rhs"].numpy().astype(np.float64).ravel(), dt)
-            s["du"].assign(x.reshape(-1, 3))
+            x = self._direct_solve(s["rhs"].numpy().astype(np.float64).ravel(), dt).reshape(-1, 3)
+            s["du"].assign(x)
+            state_out.set_displacement(state_in.displacement() + x)  # float64 solution kept exact
             iters, resid, atol = 1, 0.0, 0.0
         else:
             iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
+            wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u],
+                      device=d)
+            state_out.node_u_lo.zero_()
         # new state: u + du, Prony history updated over the increment
-        wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u], device=d)
         state_out.node_v.zero_()
         if model.prony_history_count:
             s["Ax"].zero_()
