@@ -11,13 +11,18 @@ from pathlib import Path
 import warp as wp
 
 
+def git_commit() -> str:
+    """Short commit of the repository the benchmarks live in ("" outside a checkout)."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except OSError:
+        return ""
+
+
 def environment(device) -> dict:
     d = wp.get_device(device)
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        commit = ""
+    commit = git_commit()
     return {
         "device": str(d),
         "device_name": d.name,

@@ -64,6 +64,8 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--speed-kmh", "-10"], ["vehicle.speed_kmh", "(0, 540]"]),
     (["--temperature-c", "55"], ["track.temperature_C", "[-20, 40]"]),
     (["--fastener-stiffness-kN-per-mm", "0"], ["track.fastener_stiffness_kN_per_mm", "> 0"]),
+    (["--set", "geometry.body_thickness_m=-2"], ["geometry.body_thickness_m", "(0, inf) m"]),
+    (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2
@@ -78,6 +80,27 @@ def test_unknown_key_in_case_file(tmp_path):
     f.write_text("[vehicle]\nspeed_kmh = 250\nmass = 3\n")
     with pytest.raises(CaseError, match="vehicle.mass"):
         load_case(f)
+
+
+def test_geometry_keys_reach_the_track_model(tmp_path):
+    """Every dimension is a case key (``geometry.<field>_m``, SI metres): it is written to the
+    resolved case.toml, read back, and builds the track with that dimension."""
+    from warptrack.runner import write_case
+
+    case = load_case(None, {"geometry.body_thickness_m": 6.0, "track.slabs": 3})
+    assert case.track_geometry().body_thickness == 6.0
+    write_case(tmp_path, case)
+    again = load_case(tmp_path / "case.toml")
+    assert again == case
+    from warptrack.track.model import build_track_model
+
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model, _ = build_track_model(case.track_geometry(), None, "coarse", "cpu")
+    depth = -model.mesh.nodes[:, 2].min()
+    g = case.track_geometry()
+    assert depth == pytest.approx(g.surface_thickness + g.bottom_thickness + 6.0, rel=1e-9)
 
 
 def _small_model():

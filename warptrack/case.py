@@ -9,7 +9,8 @@ allowed range.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+import re
+from dataclasses import asdict, dataclass, field, fields
 
 try:  # Python 3.11+
     import tomllib
@@ -51,6 +52,10 @@ class Case:
             multiple of ``record_every`` is used.
         usd: write a USD stage of the snapshots at the end (``snapshots.usd``).
         usd_scale: displacement magnification of the USD stage [-], > 0.
+        geometry: track dimensions that differ from :class:`TrackGeometry`'s defaults, by field
+            name, in SI ([m]; ``fasteners_per_slab`` a count). At the boundary the keys are
+            ``geometry.<field>_m`` (``geometry.body_thickness_m = 6.0``) and
+            ``geometry.fasteners_per_slab``; the geometry's own checks name the key and range.
     """
 
     preset: str = "coarse"
@@ -72,6 +77,7 @@ class Case:
     snapshot_every: int = 0
     usd: bool = False
     usd_scale: float = 1000.0
+    geometry: dict = field(default_factory=dict)
 
     def __post_init__(self):
         def bad(key, value, allowed):
@@ -109,12 +115,30 @@ class Case:
             bad("run.snapshot_every", self.snapshot_every, ">= 0 steps")
         if not (self.usd_scale > 0):
             bad("run.usd_scale", self.usd_scale, "> 0")
+        self.track_geometry()  # the geometry's checks, with boundary names
+
+    def track_geometry(self):
+        """The :class:`TrackGeometry` of this case (slab count and any ``geometry`` overrides)."""
+        from .track.geometry import TrackGeometry
+
+        try:
+            return TrackGeometry(slab_count=self.slabs, **self.geometry)
+        except (TypeError, ValueError) as exc:
+            msg = str(exc)
+            m = re.match(r"TrackGeometry\.(\w+) = (.*) is outside (.*)", msg)
+            if m is None:
+                raise CaseError(f"geometry: {msg}") from None
+            name, value, allowed = m.groups()
+            key = "track.slabs" if name == "slab_count" else _geometry_key(name)
+            raise CaseError(f"{key} = {value} is outside the allowed range {allowed}") from None
 
     def to_toml_dict(self) -> dict:
         """The case with boundary (unit-suffixed) names, as written to ``case.toml``."""
         out: dict[str, dict] = {}
         for section, key, field_name, to_user, _ in _KEYS:
             out.setdefault(section, {})[key] = to_user(getattr(self, field_name))
+        if self.geometry:
+            out["geometry"] = {_geometry_key(k).split(".", 1)[1]: v for k, v in sorted(self.geometry.items())}
         return out
 
 
@@ -144,7 +168,28 @@ _KEYS = [
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
 ]
-KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS}
+
+
+def _geometry_fields() -> dict[str, type]:
+    from .track.geometry import TrackGeometry
+
+    out = {}
+    for f in fields(TrackGeometry):
+        if f.name != "slab_count":  # track.slabs
+            out[f.name] = int if f.name == "fasteners_per_slab" else float
+    return out
+
+
+GEOMETRY_FIELDS = _geometry_fields()
+
+
+def _geometry_key(name: str) -> str:
+    """Boundary key of a TrackGeometry field: lengths carry the unit suffix ``_m``."""
+    return f"geometry.{name}" if GEOMETRY_FIELDS.get(name) is int else f"geometry.{name}_m"
+
+
+GEOMETRY_KEYS = {_geometry_key(n): n for n in GEOMETRY_FIELDS}
+KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS} | set(GEOMETRY_KEYS)
 
 
 def _parse_value(text: str):
@@ -169,6 +214,15 @@ def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
     if unknown:
         raise CaseError(f"unknown key '{unknown[0]}' (known keys: {', '.join(sorted(KNOWN_KEYS))})")
     kwargs = {}
+    geometry = {}
+    for key, name in GEOMETRY_KEYS.items():
+        if key in flat:
+            try:
+                geometry[name] = GEOMETRY_FIELDS[name](flat[key])
+            except (TypeError, ValueError):
+                raise CaseError(f"{key} = {flat[key]!r} is not a valid value") from None
+    if geometry:
+        kwargs["geometry"] = geometry
     for section, key, field_name, _, to_si in _KEYS:
         name = f"{section}.{key}"
         if name in flat:

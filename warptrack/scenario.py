@@ -80,7 +80,7 @@ def build_scenario(case: Case) -> Scenario:
     from .vehicle import VehicleParams, wheel_offsets
 
     t0 = time.perf_counter()
-    geometry = TrackGeometry(slab_count=case.slabs)
+    geometry = case.track_geometry()
     materials = track_materials(case.temperature)
     options = TrackOptions(half_model=case.model_width == "half",
                            fastener_vertical_stiffness=case.fastener_stiffness,

@@ -1,0 +1,83 @@
+"""Float32 precision of the explicit step: a position that moves by less than one ulp per step,
+and a preloaded track that must stay at rest.
+
+Both are exact statements (a rigid body in uniform motion, a structure in static equilibrium), so
+the tolerances are set by float32 rounding alone, each explained at its constant.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from warptrack.builder import ModelBuilder
+from warptrack.materials import Material
+from warptrack.model import Control
+from warptrack.solver import ExplicitSolver, SolverConfig
+
+#: the remainder (< ½ ulp(5 mm) = 2.3e-10 m) is itself float32, so each step may lose up to
+#: 2.3e-10 · 2⁻²⁴ ≈ 1.4e-17 m; with a constant velocity that rounding can repeat, so 2000 steps
+#: allow 2.8e-14 m (plain float32 would be off by the whole motion, 3e-7 m)
+STEPS = 2000
+POSITION_TOL_M = STEPS * 2.3e-10 * 2.0**-24
+#: a structure at rest in float32 keeps a kinetic energy of the order of (rounding ε ≈ 6e-8)²
+#: times its strain energy, ~4e-15 U; 1e-12 U leaves a factor 250. Without the compensated
+#: update and the corner differences the 3-slab track reaches 4e-9 U in 1000 steps.
+REST_KINETIC_TO_STRAIN = 1e-12
+
+
+def test_rigid_motion_below_one_ulp_per_step(device):
+    """A free element translating at 1e-4 m/s from u = 5 mm, Δt = 1.5 µs: each step adds
+    1.5e-10 m, below half an ulp of 5 mm (2.3e-10 m), so plain float32 positions would never
+    move. With the integrator's remainder the position is u0 + n Δt v (exact kinematics)."""
+    b = ModelBuilder()
+    b.add_material(Material(name="steel", density=7850.0, youngs_modulus=2.1e11, poisson=0.3))
+    b.add_block("cube", (0, 0, 0), (0.011, 0.011, 0.011), (1, 1, 1), 0)
+    model = b.finalize(device)
+    solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
+    a, c = model.state(), model.state()
+    u0, v0, dt, steps = 5e-3, 1e-4, 1.5e-6, STEPS
+    a.set_displacement(np.full((model.node_count, 3), u0))
+    a.node_v.assign(np.full((model.node_count, 3), v0, dtype=np.float32))
+    ctl = Control()
+    for _ in range(steps):
+        solver.step(a, c, ctl, dt)
+        a, c = c, a
+    v32 = float(np.float32(v0))  # the velocity is float32: the exact motion uses its value
+    expected = u0 + steps * np.float64(np.float32(dt)) * v32
+    u = a.displacement()
+    assert np.max(np.abs(u - expected)) < POSITION_TOL_M
+    assert np.all(a.node_u.numpy() != np.float32(u0))  # the float32 part moved too
+
+
+@pytest.fixture(scope="module")
+def three_slab_track():
+    from warptrack.track.geometry import TrackGeometry
+    from warptrack.track.materials import track_materials
+    from warptrack.track.model import TrackOptions, build_track_model
+
+    def build(device):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the coarse preset's wavelength warning
+            return build_track_model(TrackGeometry(slab_count=3), track_materials(20.0), "coarse", device,
+                                     TrackOptions(half_model=True))[0]
+    return build
+
+
+def test_preloaded_track_stays_at_rest(device, three_slab_track):
+    """The coarse 3-slab track under self-weight, solved statically and released: nothing may
+    move (static equilibrium). The rail's 11 mm steel cells ride on a ~1 mm settlement; summing
+    their strains from absolute float32 displacements rounds that translation into stress noise
+    that pumps energy into the rail (the failure this guards against)."""
+    model = three_slab_track(device)
+    solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
+    ctl = Control(gravity=(0.0, 0.0, -9.81))
+    a, b = model.state(), model.state()
+    solver.solve_static(a, b, ctl, method="direct" if device == "cpu" else "cg")
+    a.assign(b)
+    dt = solver.stable_dt()
+    for _ in range(1000):
+        solver.step(a, b, ctl, dt)
+        a, b = b, a
+    e = solver.energies(a)
+    assert e["kinetic"] < REST_KINETIC_TO_STRAIN * e["strain"]
