@@ -1,0 +1,83 @@
+"""Mesh convergence of the Table 8 maxima: the same case on successively finer presets.
+
+    python benchmarks/convergence.py coarse=RUN_DIR paper=RUN_DIR [fine=RUN_DIR]
+                                     --out docs/mesh_convergence_<device>.json
+
+For each Table 8 quantity the record lists the value per preset (in the order given, coarsest
+first), the change from one preset to the next (absolute and relative) and whether the changes
+shrink. The runs must be the same case apart from ``track.preset`` (checked from case.toml).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from harness import git_commit  # noqa: E402
+
+QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN")
+
+
+def _case_without_preset(run: Path) -> dict:
+    case = tomllib.loads((run / "case.toml").read_text())
+    case.get("track", {}).pop("preset", None)
+    case.get("run", {}).pop("device", None)
+    return case
+
+
+def convergence(runs: list[tuple[str, Path]]) -> dict:
+    cases = [_case_without_preset(p) for _, p in runs]
+    for (label, _), c in zip(runs[1:], cases[1:]):
+        if c != cases[0]:
+            raise SystemExit(f"run '{label}' is not the same case as '{runs[0][0]}' (apart from the preset)")
+    summaries = [json.loads((p / "summary.json").read_text()) for _, p in runs]
+    table = {}
+    for q in QUANTITIES:
+        values = [float(s[q]) for s in summaries]
+        changes = [b - a for a, b in zip(values, values[1:])]
+        table[q] = {
+            "values": dict(zip([label for label, _ in runs], values)),
+            "changes": changes,
+            "relative_changes": [c / a for c, a in zip(changes, values)],
+            "shrinking": all(abs(b) < abs(a) for a, b in zip(changes, changes[1:])) if len(changes) > 1 else None,
+        }
+    models = {label: {k: s.get(k) for k in ("elements", "nodes", "dt_s", "steps", "device", "dynamic_run_s")}
+              for (label, _), s in zip(runs, summaries)}
+    return {"benchmark": "mesh_convergence", "git_commit": git_commit(), "presets": [label for label, _ in runs],
+            "models": models, "quantities": table}
+
+
+def markdown(rec: dict) -> str:
+    presets = rec["presets"]
+    head = "| quantity | " + " | ".join(f"{p} ({rec['models'][p]['elements']} hex)" for p in presets)
+    head += " | " + " | ".join(f"{a}→{b}" for a, b in zip(presets, presets[1:])) + " |"
+    lines = [head, "|" + "---|" * (1 + 2 * len(presets) - 1)]
+    for q, row in rec["quantities"].items():
+        vals = " | ".join(f"{row['values'][p]:.4g}" for p in presets)
+        ch = " | ".join(f"{100 * r:+.1f} %" for r in row["relative_changes"])
+        lines.append(f"| {q} | {vals} | {ch} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("runs", nargs="+", help="LABEL=RUN_DIR, coarsest first")
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args(argv)
+    runs = []
+    for item in args.runs:
+        label, _, path = item.partition("=")
+        if not path:
+            raise SystemExit(f"{item!r}: expected LABEL=RUN_DIR")
+        runs.append((label, Path(path)))
+    rec = convergence(runs)
+    args.out.write_text(json.dumps(rec, indent=2))
+    print(markdown(rec))
+
+
+if __name__ == "__main__":
+    main()
