@@ -1,51 +1,14 @@
-"""Device code of the vehicle–track coupling (warptrack/coupling.py): the contact-patch rail
-height, the vehicle's energy accounting, and the moving constant load."""
+"""Device code of the vehicle–track coupling (warptrack/coupling.py): the vehicle's energy
+accounting and the moving constant load. The wheel–rail contact itself (point or patch) is
+``eval_wheel_contact`` in :mod:`warptrack.kernels.vehicle`."""
 
 import warp as wp
 
-from . import vehicle as vehicle_kernels
-from .vehicle import find_segment, sample_uniform_table
+from .vehicle import find_segment, rail_top_height, sample_uniform_table
 
 wp.set_module_options({"enable_backward": False})
 
 PI64 = wp.constant(wp.float64(3.141592653589793))
-
-@wp.func
-def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
-    """(∫ N_a, ∫ N_b) over [s0, s1] ⊂ [xa, xb] of the linear hats N_a = (xb − s)/L and
-    N_b = (s − xa)/L."""
-    L = xb - xa
-    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
-    return (s1 - s0) - ib, ib
-
-
-@wp.func
-def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
-                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
-                    patch_length: wp.float64):
-    """Rail-top u_z [m] at x on the line [lo, hi): linear interpolation (``patch_length`` 0) or
-    its mean over [x − h/2, x + h/2] (the part beyond the line counts as a rigid rail, 0)."""
-    z = wp.float64(0.0)
-    if patch_length <= wp.float64(0.0):
-        seg = find_segment(rail_top_x, lo, hi, x)
-        if seg >= 0:
-            w = (x - rail_top_x[seg]) / (rail_top_x[seg + 1] - rail_top_x[seg])
-            z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
-                 + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
-        return z
-    a = wp.max(x - wp.float64(0.5) * patch_length, rail_top_x[lo])
-    b = wp.min(x + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
-    seg_a = find_segment(rail_top_x, lo, hi, a)
-    seg_b = find_segment(rail_top_x, lo, hi, b)
-    if b > a and seg_a >= 0 and seg_b >= 0:
-        for i in range(seg_a, seg_b + 1):
-            s0 = wp.max(a, rail_top_x[i])
-            s1 = wp.min(b, rail_top_x[i + 1])
-            if s1 > s0:
-                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
-                z += (ia * wp.float64(node_u[rail_top_node[i]][2])
-                      + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
-    return z
 
 
 @wp.kernel
@@ -139,64 +102,6 @@ def accumulate_vehicle_energy(
     vehicle_energy_out[3] = vehicle_energy_in[3] + damp
     vehicle_energy_out[4] = vehicle_energy_in[4] + grav
     vehicle_energy_out[5] = vehicle_energy_in[5] + irr
-
-
-
-@wp.kernel
-def eval_wheel_contact_patch(
-    # Model:
-    rail_top_x: wp.array(dtype=wp.float64),
-    rail_top_node: wp.array(dtype=wp.int32),
-    rail_top_start: wp.array(dtype=wp.int32),
-    wheel_offset: wp.array(dtype=wp.float64),
-    wheel_dof: wp.array(dtype=wp.int32),
-    wheel_rail: wp.array(dtype=wp.int32),
-    hertz_g: wp.float64,
-    friction: wp.float64,
-    tangent_dir: wp.vec3,
-    patch_length: wp.float64,
-    irregularity_x0: wp.float64,
-    irregularity_dx: wp.float64,
-    irregularity_values: wp.array2d(dtype=wp.float64),
-    # State in:
-    node_u: wp.array(dtype=wp.vec3),
-    vehicle_q: wp.array(dtype=wp.float64),
-    vehicle_x: wp.array(dtype=wp.float64),
-    # State out:
-    wheel_force: wp.array(dtype=wp.float64),
-    wheel_delta: wp.array(dtype=wp.float64),
-    node_f: wp.array(dtype=wp.vec3),
-):
-    """``eval_wheel_contact`` with the rail height averaged over a contact patch [x − h/2,
-    x + h/2] (h = ``patch_length`` [m]) of the piecewise-linear rail-top interpolant, and the
-    load spread with the same weights w_i = (1/h)∫_patch N_i (consistent: Σ w_i = 1 on the
-    line, the load's resultant and moment are kept). The parts of the patch beyond the line's
-    ends see a rigid rail and load nothing. The irregularity is taken at the patch centre."""
-    c = wp.tid()
-    rail = wheel_rail[c]
-    xw = vehicle_x[0] - wheel_offset[c]
-    lo = rail_top_start[rail]
-    hi = rail_top_start[rail + 1]
-    a = wp.max(xw - wp.float64(0.5) * patch_length, rail_top_x[lo])
-    b = wp.min(xw + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
-    seg_a = find_segment(rail_top_x, lo, hi, a)
-    seg_b = find_segment(rail_top_x, lo, hi, b)
-    z_rail = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_u, xw, patch_length)
-    r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
-    delta = z_rail + r - vehicle_q[wheel_dof[c]]
-    q = vehicle_kernels.hertz_force(delta, hertz_g)
-    wheel_force[c] = q
-    wheel_delta[c] = delta
-    if q > wp.float64(0.0) and b > a and seg_a >= 0 and seg_b >= 0:
-        qf = float(q)
-        f = float(friction) * qf * tangent_dir + wp.vec3(0.0, 0.0, -qf)
-        for i in range(seg_a, seg_b + 1):
-            s0 = wp.max(a, rail_top_x[i])
-            s1 = wp.min(b, rail_top_x[i + 1])
-            if s1 > s0:
-                ia, ib = hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
-                wp.atomic_add(node_f, int(rail_top_node[i]), float(ia / patch_length) * f)
-                wp.atomic_add(node_f, int(rail_top_node[i + 1]), float(ib / patch_length) * f)
 
 
 @wp.func

@@ -12,9 +12,11 @@ Contact compression (positive = wheel pressed into the rail):
 
 which is Zhai's ΔZ = Z_w − Z_r − η written in his z-down coordinates (Z = −z, η = −r).
 Hertz: q = (δ/G)^(3/2) for δ > 0, else 0 (contact loss). The wheel gets +q (up) on its heave DOF;
-the rail gets −q in z plus the tangential force μ·q·t (t a unit vector), distributed to the two
-rail-top nodes bracketing the wheel with the linear weights used to interpolate u_z (the
-hexahedron's shape functions along its top edge), which is the consistent (virtual-work) load.
+the rail gets −q in z plus the tangential force μ·q·t (t a unit vector), distributed to the
+rail-top nodes with the weights used to interpolate u_z, which is the consistent (virtual-work)
+load: for a point contact (patch length h = 0) the two nodes bracketing the wheel with the linear
+weights (the hexahedron's shape functions along its top edge); for a contact patch (h > 0 [m])
+those shape functions averaged over [x − h/2, x + h/2].
 
 Time integration (central difference, velocities at half steps, damping on the lagged velocity):
 
@@ -80,6 +82,98 @@ def find_segment(xs: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.float64
     return a
 
 
+@wp.func
+def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
+    """(∫ N_a, ∫ N_b) [m] over [s0, s1] ⊂ [xa, xb] [m] of the linear hats N_a = (xb − s)/L and
+    N_b = (s − xa)/L."""
+    L = xb - xa
+    ib = (wp.float64(0.5) * (s1 * s1 - s0 * s0) - xa * (s1 - s0)) / L
+    return (s1 - s0) - ib, ib
+
+
+@wp.func
+def point_weight(rail_top_x: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.float64):
+    """(seg, w) of the linear interpolation at x [m] on the line [lo, hi): the value there is
+    (1 − w)·f[seg] + w·f[seg+1]; seg = −1 (and w = 0) beyond the line's ends."""
+    seg = find_segment(rail_top_x, lo, hi, x)
+    w = wp.float64(0.0)
+    if seg >= 0:
+        w = (x - rail_top_x[seg]) / (rail_top_x[seg + 1] - rail_top_x[seg])
+    return seg, w
+
+
+@wp.func
+def patch_span(rail_top_x: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.float64,
+               patch_length: wp.float64):
+    """(a, b, seg_a, seg_b): the patch [x − h/2, x + h/2] (h = ``patch_length`` [m] > 0)
+    clipped to the line [lo, hi) as [a, b] [m], and the segments seg_a … seg_b it covers
+    (seg_b < seg_a when it misses the line)."""
+    a = wp.max(x - wp.float64(0.5) * patch_length, rail_top_x[lo])
+    b = wp.min(x + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
+    seg_a = find_segment(rail_top_x, lo, hi, a)
+    seg_b = find_segment(rail_top_x, lo, hi, b)
+    if b > a and seg_a >= 0 and seg_b >= 0:
+        return a, b, seg_a, seg_b
+    return a, b, 0, -1
+
+
+@wp.func
+def segment_hat_integral(rail_top_x: wp.array(dtype=wp.float64), i: int, a: wp.float64,
+                         b: wp.float64):
+    """(∫ N_i, ∫ N_{i+1}) [m] of segment i's two hats over its part of [a, b] [m]; (0, 0) when
+    they do not overlap."""
+    s0 = wp.max(a, rail_top_x[i])
+    s1 = wp.min(b, rail_top_x[i + 1])
+    if s1 > s0:
+        return hat_integral(rail_top_x[i], rail_top_x[i + 1], s0, s1)
+    return wp.float64(0.0), wp.float64(0.0)
+
+
+@wp.func
+def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
+                    patch_length: wp.float64):
+    """Rail-top u_z at x [m] on the line [lo, hi) (in the units of ``node_u``: [m] for
+    displacements, [m/s] for velocities): linear interpolation (``patch_length`` h <= 0) or its
+    mean over [x − h/2, x + h/2] (h [m]; the part beyond the line counts as a rigid rail, 0).
+    0 beyond the line's ends."""
+    z = wp.float64(0.0)
+    if patch_length <= wp.float64(0.0):
+        seg, w = point_weight(rail_top_x, lo, hi, x)
+        if seg >= 0:
+            z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
+                 + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
+        return z
+    a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    for i in range(seg_a, seg_b + 1):
+        ia, ib = segment_hat_integral(rail_top_x, i, a, b)
+        z += (ia * wp.float64(node_u[rail_top_node[i]][2])
+              + ib * wp.float64(node_u[rail_top_node[i + 1]][2])) / patch_length
+    return z
+
+
+@wp.func
+def add_rail_top_load(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                      lo: int, hi: int, x: wp.float64, patch_length: wp.float64, f: wp.vec3,
+                      node_f: wp.array(dtype=wp.vec3)):
+    """Add the load ``f`` [N] at x [m] on the line [lo, hi) to ``node_f`` with the weights
+    :func:`rail_top_height` interpolates with (its transpose, the consistent load): the two
+    bracketing nodes' linear weights (``patch_length`` h <= 0), or w_i = (1/h)∫_patch N_i over
+    [x − h/2, x + h/2] clipped to the line (h [m]). Nothing beyond the line's ends."""
+    if patch_length <= wp.float64(0.0):
+        seg, w64 = point_weight(rail_top_x, lo, hi, x)
+        if seg >= 0:
+            w = float(w64)
+            wp.atomic_add(node_f, int(rail_top_node[seg]), (1.0 - w) * f)
+            wp.atomic_add(node_f, int(rail_top_node[seg + 1]), w * f)
+        return
+    a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    for i in range(seg_a, seg_b + 1):
+        ia, ib = segment_hat_integral(rail_top_x, i, a, b)
+        wp.atomic_add(node_f, int(rail_top_node[i]), float(ia / patch_length) * f)
+        wp.atomic_add(node_f, int(rail_top_node[i + 1]), float(ib / patch_length) * f)
+
+
 @wp.kernel
 def eval_wheel_contact(
     # Model:
@@ -92,6 +186,7 @@ def eval_wheel_contact(
     hertz_g: wp.float64,
     friction: wp.float64,
     tangent_dir: wp.vec3,
+    patch_length: wp.float64,
     irregularity_x0: wp.float64,
     irregularity_dx: wp.float64,
     irregularity_values: wp.array2d(dtype=wp.float64),
@@ -108,39 +203,31 @@ def eval_wheel_contact(
 
     ``rail_top_x`` [m] is sorted ascending within each rail r, on the index range
     ``rail_top_start[r] … rail_top_start[r+1]−1``; ``rail_top_node`` gives the mesh node of each
-    entry. A wheel outside its rail's node span meets a rigid rail (u_z = 0) and loads no node.
+    entry. ``patch_length`` h [m] <= 0: point contact, the rail height linearly interpolated
+    between the two bracketing nodes and the load split on them with the same weights; h > 0:
+    the height averaged over the contact patch [x − h/2, x + h/2] of the piecewise-linear
+    rail-top interpolant and the load spread with the same weights w_i = (1/h)∫_patch N_i
+    (consistent: Σ w_i = 1 on the line, the load's resultant and moment are kept). A wheel (or
+    the part of a patch) beyond its rail's node span meets a rigid rail (u_z = 0) and loads no
+    node. The irregularity is taken at the contact point (the patch centre).
     Writes ``wheel_force[c]`` [N] (≥ 0) and ``wheel_delta[c]`` [m] (< 0 when separated); adds the
-    rail load [N] to ``node_f``.
+    rail load [N] (−q in z plus μ·q·``tangent_dir``) to ``node_f``.
     """
     c = wp.tid()
     rail = wheel_rail[c]
     xw = vehicle_x[0] - wheel_offset[c]
     lo = rail_top_start[rail]
     hi = rail_top_start[rail + 1]
-    seg = find_segment(rail_top_x, lo, hi, xw)
-
-    z_rail = wp.float64(0.0)
-    w_b = wp.float64(0.0)
-    if seg >= 0:
-        xa = rail_top_x[seg]
-        xb = rail_top_x[seg + 1]
-        w_b = (xw - xa) / (xb - xa)
-        ua = wp.float64(node_u[rail_top_node[seg]][2])
-        ub = wp.float64(node_u[rail_top_node[seg + 1]][2])
-        z_rail = (wp.float64(1.0) - w_b) * ua + w_b * ub
-
+    z_rail = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_u, xw, patch_length)
     r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
     delta = z_rail + r - vehicle_q[wheel_dof[c]]
     q = hertz_force(delta, hertz_g)
     wheel_force[c] = q
     wheel_delta[c] = delta
-
-    if seg >= 0 and q > wp.float64(0.0):
+    if q > wp.float64(0.0):
         qf = float(q)
         f = float(friction) * qf * tangent_dir + wp.vec3(0.0, 0.0, -qf)
-        w_bf = float(w_b)
-        wp.atomic_add(node_f, int(rail_top_node[seg]), (1.0 - w_bf) * f)
-        wp.atomic_add(node_f, int(rail_top_node[seg + 1]), w_bf * f)
+        add_rail_top_load(rail_top_x, rail_top_node, lo, hi, xw, patch_length, f, node_f)
 
 
 @wp.kernel

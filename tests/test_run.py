@@ -66,6 +66,7 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--fastener-stiffness-kN-per-mm", "0"], ["track.fastener_stiffness_kN_per_mm", "> 0"]),
     (["--set", "geometry.body_thickness_m=-2"], ["geometry.body_thickness_m", "(0, inf) m"]),
     (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
+    (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2
@@ -87,7 +88,7 @@ def test_geometry_keys_reach_the_track_model(tmp_path):
     resolved case.toml, read back, and builds the track with that dimension."""
     from warptrack.runner import write_case
 
-    case = load_case(None, {"geometry.body_thickness_m": 6.0, "track.slabs": 3})
+    case = load_case(None, {"geometry.body_thickness_m": 6.0, "mesh.body_cells_z": 2, "track.slabs": 3})
     assert case.track_geometry().body_thickness == 6.0
     write_case(tmp_path, case)
     again = load_case(tmp_path / "case.toml")
@@ -97,10 +98,14 @@ def test_geometry_keys_reach_the_track_model(tmp_path):
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model, _ = build_track_model(case.track_geometry(), None, "coarse", "cpu")
+        model, _ = build_track_model(case.track_geometry(), None, case.mesh_preset(), "cpu")
     depth = -model.mesh.nodes[:, 2].min()
     g = case.track_geometry()
     assert depth == pytest.approx(g.surface_thickness + g.bottom_thickness + 6.0, rel=1e-9)
+    z_levels = np.unique(np.round(model.mesh.nodes[:, 2], 9))
+    body_levels = z_levels[z_levels < -(g.surface_thickness + g.bottom_thickness) + 1e-9]
+    assert len(body_levels) == 2 + 1  # mesh.body_cells_z = 2 cells: 3 node levels, 3 m apart
+    assert np.allclose(np.diff(body_levels), 3.0)
 
 
 def _small_model():

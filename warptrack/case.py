@@ -56,6 +56,9 @@ class Case:
             name, in SI ([m]; ``fasteners_per_slab`` a count). At the boundary the keys are
             ``geometry.<field>_m`` (``geometry.body_thickness_m = 6.0``) and
             ``geometry.fasteners_per_slab``; the geometry's own checks name the key and range.
+        mesh: fields of the :class:`MeshPreset` that differ from the named ``preset`` (the mesh of
+            a "twice as deep" model keeps its element size with more cells: ``mesh.body_cells_z``;
+            lengths ``mesh.<field>_m`` [m]).
     """
 
     preset: str = "coarse"
@@ -78,6 +81,7 @@ class Case:
     usd: bool = False
     usd_scale: float = 1000.0
     geometry: dict = field(default_factory=dict)
+    mesh: dict = field(default_factory=dict)
 
     def __post_init__(self):
         def bad(key, value, allowed):
@@ -115,22 +119,27 @@ class Case:
             bad("run.snapshot_every", self.snapshot_every, ">= 0 steps")
         if not (self.usd_scale > 0):
             bad("run.usd_scale", self.usd_scale, "> 0")
-        self.track_geometry()  # the geometry's checks, with boundary names
+        self.track_geometry()  # the geometry's and the mesh's checks, with boundary names
+        self.mesh_preset()
 
     def track_geometry(self):
         """The :class:`TrackGeometry` of this case (slab count and any ``geometry`` overrides)."""
-        from .track.geometry import TrackGeometry
+        try:
+            return GEOMETRY.cls(slab_count=self.slabs, **self.geometry)
+        except (TypeError, ValueError) as exc:
+            GEOMETRY.reraise(exc, {"slab_count": "track.slabs"})
+
+    def mesh_preset(self):
+        """The :class:`MeshPreset`: the named ``preset`` with any ``mesh`` overrides."""
+        import dataclasses
+
+        from .track.mesh import PRESETS
 
         try:
-            return TrackGeometry(slab_count=self.slabs, **self.geometry)
+            base = PRESETS[self.preset]
+            return dataclasses.replace(base, **self.mesh) if self.mesh else base
         except (TypeError, ValueError) as exc:
-            msg = str(exc)
-            m = re.match(r"TrackGeometry\.(\w+) = (.*) is outside (.*)", msg)
-            if m is None:
-                raise CaseError(f"geometry: {msg}") from None
-            name, value, allowed = m.groups()
-            key = "track.slabs" if name == "slab_count" else _geometry_key(name)
-            raise CaseError(f"{key} = {value} is outside the allowed range {allowed}") from None
+            MESH.reraise(exc)
 
     def to_toml_dict(self) -> dict:
         """The case with boundary (unit-suffixed) names, as written to ``case.toml``."""
@@ -138,7 +147,9 @@ class Case:
         for section, key, field_name, to_user, _ in _KEYS:
             out.setdefault(section, {})[key] = to_user(getattr(self, field_name))
         if self.geometry:
-            out["geometry"] = {_geometry_key(k).split(".", 1)[1]: v for k, v in sorted(self.geometry.items())}
+            out["geometry"] = GEOMETRY.to_user(self.geometry)
+        if self.mesh:
+            out["mesh"] = MESH.to_user(self.mesh)
         return out
 
 
@@ -170,26 +181,59 @@ _KEYS = [
 ]
 
 
-def _geometry_fields() -> dict[str, type]:
+class _Overrides:
+    """A case section that overrides fields of a dataclass (``geometry`` → TrackGeometry, ``mesh``
+    → MeshPreset): lengths carry the unit suffix ``_m`` at the boundary, counts and ratios not."""
+
+    def __init__(self, section: str, cls, exclude: tuple, unitless: tuple):
+        self.section, self.cls = section, cls
+        self.types = {}
+        for f in fields(cls):
+            if f.name in exclude:
+                continue
+            self.types[f.name] = int if f.type in ("int", int) else float
+        self.unitless = {n for n in self.types if self.types[n] is int or n in unitless}
+        self.keys = {self.key(n): n for n in self.types}
+
+    def key(self, name: str) -> str:
+        return f"{self.section}.{name}" if name in self.unitless else f"{self.section}.{name}_m"
+
+    def parse(self, flat: dict) -> dict:
+        out = {}
+        for key, name in self.keys.items():
+            if key in flat:
+                try:
+                    out[name] = self.types[name](flat[key])
+                except (TypeError, ValueError):
+                    raise CaseError(f"{key} = {flat[key]!r} is not a valid value") from None
+        return out
+
+    def to_user(self, values: dict) -> dict:
+        return {self.key(k).split(".", 1)[1]: v for k, v in sorted(values.items())}
+
+    def reraise(self, exc: Exception, renames: dict | None = None):
+        """Re-raise a dataclass check (``Cls.name = value is outside range``) with boundary names."""
+        msg = str(exc)
+        m = re.match(r"\w+\.(\w+) = (.*) is outside (?:the allowed range )?(.*)", msg)
+        if m is None:
+            raise CaseError(f"{self.section}: {msg}") from None
+        name, value, allowed = m.groups()
+        key = (renames or {}).get(name) or self.key(name)
+        raise CaseError(f"{key} = {value} is outside the allowed range {allowed}") from None
+
+
+def _sections():
     from .track.geometry import TrackGeometry
+    from .track.mesh import MeshPreset
 
-    out = {}
-    for f in fields(TrackGeometry):
-        if f.name != "slab_count":  # track.slabs
-            out[f.name] = int if f.name == "fasteners_per_slab" else float
-    return out
+    return (_Overrides("geometry", TrackGeometry, exclude=("slab_count",), unitless=()),
+            _Overrides("mesh", MeshPreset, exclude=("name",), unitless=("boss_core_fraction",)))
 
 
-GEOMETRY_FIELDS = _geometry_fields()
+GEOMETRY, MESH = _sections()
 
 
-def _geometry_key(name: str) -> str:
-    """Boundary key of a TrackGeometry field: lengths carry the unit suffix ``_m``."""
-    return f"geometry.{name}" if GEOMETRY_FIELDS.get(name) is int else f"geometry.{name}_m"
-
-
-GEOMETRY_KEYS = {_geometry_key(n): n for n in GEOMETRY_FIELDS}
-KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS} | set(GEOMETRY_KEYS)
+KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS} | set(GEOMETRY.keys) | set(MESH.keys)
 
 
 def _parse_value(text: str):
@@ -214,15 +258,10 @@ def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
     if unknown:
         raise CaseError(f"unknown key '{unknown[0]}' (known keys: {', '.join(sorted(KNOWN_KEYS))})")
     kwargs = {}
-    geometry = {}
-    for key, name in GEOMETRY_KEYS.items():
-        if key in flat:
-            try:
-                geometry[name] = GEOMETRY_FIELDS[name](flat[key])
-            except (TypeError, ValueError):
-                raise CaseError(f"{key} = {flat[key]!r} is not a valid value") from None
-    if geometry:
-        kwargs["geometry"] = geometry
+    for sec in (GEOMETRY, MESH):
+        values = sec.parse(flat)
+        if values:
+            kwargs[sec.section] = values
     for section, key, field_name, _, to_si in _KEYS:
         name = f"{section}.{key}"
         if name in flat:

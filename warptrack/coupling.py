@@ -24,7 +24,8 @@ Step order and conventions
 forces at u_n: the Hertz contact at (u_n, q_n, x_n) writes the wheel forces into a scratch array
 of the coupling and their reaction (−q in z plus μ·q·t) into ``node_f_ext`` (so the track's
 external-work counter sees it), split over the two rail-top nodes bracketing each wheel with the
-linear weights that interpolate u_z there (the consistent load). After the track update,
+linear weights that interpolate u_z there (the consistent load; with ``patch_length`` > 0 those
+weights averaged over the contact patch). After the track update,
 :meth:`VehicleCoupling.advance` steps the vehicle (q_n, v_{n−1/2} → q_{n+1}, v_{n+1/2},
 x_{n+1} = x_n + Δt·speed) and accumulates its energies. As for the track's connector forces and
 element energies, ``wheel_force`` / ``wheel_delta`` / the energies stored in state_{n+1} are the
@@ -338,9 +339,10 @@ class VehicleCoupling:
         tangent_dir: direction of the tangential rail load μ·q [-] (unit vector; default +x,
             the direction of travel, as a braking wheel pushes the rail).
         friction: μ [-]; None: the system's (0.3 for the paper vehicle, 0 for a quarter car).
-        patch_length: h [m]; 0 (default): point contact (``eval_wheel_contact``: rail height
-            and load by the linear shape functions at the contact point); > 0: both averaged
-            over a patch of length h (``coupling_kernels.eval_wheel_contact_patch``). On a coarse solid mesh a
+        patch_length: h [m] (the kernel ``eval_wheel_contact``, through
+            :func:`~warptrack.vehicle.eval_wheel_rail_forces`); 0 (default): point contact, rail
+            height and load by the linear shape functions at the contact point; > 0: both
+            averaged over a patch of length h. On a coarse solid mesh a
             nodal point load indents its node by ~P/(E·Δx); as the wheel moves from a node
             (all load on one node) to mid-element (half on each) the rail height under it
             ripples at the element-passing frequency v/Δx, a mesh artefact that can exceed the
@@ -438,16 +440,6 @@ class VehicleCoupling:
     def eval_forces(self, model, state_in, control, dt, node_f, node_f_ext) -> None:
         vs = state_in.extensions[self.name]
         x0, dx, _ = self.table
-        if self.patch_length > 0.0:
-            wp.launch(
-                coupling_kernels.eval_wheel_contact_patch, dim=self.system.contact_count,
-                inputs=[self.rail_top_x, self.rail_top_node, self.rail_top_start, self.wheel_offset,
-                        self.wheel_dof, self.wheel_rail, wp.float64(self.system.hertz_g),
-                        wp.float64(self.system.friction), wp.vec3(*self.tangent_dir),
-                        wp.float64(self.patch_length), wp.float64(x0), wp.float64(dx),
-                        self.irregularity, state_in.node_u, vs.q, vs.x],
-                outputs=[self._wheel_force, self._wheel_delta, node_f_ext], device=self.device)
-            return
         eval_wheel_rail_forces(
             rail_top_x=self.rail_top_x, rail_top_node=self.rail_top_node,
             rail_top_start=self.rail_top_start, wheel_offset=self.wheel_offset,
@@ -455,7 +447,8 @@ class VehicleCoupling:
             friction=self.system.friction, tangent_dir=self.tangent_dir,
             irregularity_x0=x0, irregularity_dx=dx, irregularity_values=self.irregularity,
             node_u=state_in.node_u, vehicle_q=vs.q, vehicle_x=vs.x,
-            wheel_force=self._wheel_force, wheel_delta=self._wheel_delta, node_f=node_f_ext)
+            wheel_force=self._wheel_force, wheel_delta=self._wheel_delta, node_f=node_f_ext,
+            patch_length=self.patch_length)
 
     def advance(self, model, state_in, state_out, control, dt) -> None:
         vi = state_in.extensions[self.name]

@@ -527,6 +527,7 @@ def eval_wheel_rail_forces(
     irregularity_x0, irregularity_dx, irregularity_values,
     node_u, vehicle_q, vehicle_x,
     wheel_force, wheel_delta, node_f,
+    patch_length=0.0,
 ):
     """Hertz contact forces of all wheels and their loads on the rail (one launch, no sync).
 
@@ -536,12 +537,16 @@ def eval_wheel_rail_forces(
     ``wheel_offset`` wp.float64 [m], ``wheel_dof`` wp.int32, ``wheel_rail`` wp.int32, shape [c];
     ``hertz_g`` [m/N^(2/3)], ``friction`` μ [-], ``tangent_dir`` unit 3-vector (direction of the
     tangential load μ·q on the rail); ``irregularity_x0``, ``irregularity_dx`` [m] and
-    ``irregularity_values`` wp.float64 [m] shape [rail_count, n] (z-up heights).
+    ``irregularity_values`` wp.float64 [m] shape [rail_count, n] (z-up heights);
+    ``patch_length`` h [m]: 0 (default) point contact, rail height and load by the linear shape
+    functions of the two rail-top nodes bracketing the wheel; > 0 both averaged over the contact
+    patch [x − h/2, x + h/2] (clipped to the rail's line).
     State in: ``node_u`` wp.vec3 [m] shape [node_count]; ``vehicle_q`` wp.float64 shape [10];
     ``vehicle_x`` wp.float64 [m] shape [1] (leading wheelset at this step).
     State out: ``wheel_force`` wp.float64 [N] shape [c] (overwritten), ``wheel_delta`` wp.float64
     [m] shape [c] (compression; < 0 separated), ``node_f`` wp.vec3 [N] (added to, not cleared:
-    −q in z plus μ·q·tangent_dir, split linearly on the two bracketing rail-top nodes)."""
+    −q in z plus μ·q·tangent_dir, on the rail-top nodes with the weights that interpolate the
+    rail height; nothing for a wheel beyond its rail's nodes, which meets a rigid rail)."""
     count = wheel_force.shape[0]
     if count == 0:
         return
@@ -550,7 +555,8 @@ def eval_wheel_rail_forces(
         dim=count,
         inputs=[rail_top_x, rail_top_node, rail_top_start, wheel_offset, wheel_dof, wheel_rail,
                 wp.float64(hertz_g), wp.float64(friction), wp.vec3(*tangent_dir),
-                wp.float64(irregularity_x0), wp.float64(irregularity_dx), irregularity_values,
+                wp.float64(patch_length), wp.float64(irregularity_x0),
+                wp.float64(irregularity_dx), irregularity_values,
                 node_u, vehicle_q, vehicle_x],
         outputs=[wheel_force, wheel_delta, node_f],
         device=wheel_force.device,
