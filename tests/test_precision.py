@@ -22,7 +22,7 @@ STEPS = 2000
 POSITION_TOL_M = STEPS * 2.3e-10 * 2.0**-24
 #: a structure at rest in float32 keeps a kinetic energy of the order of (rounding ε ≈ 6e-8)²
 #: times its strain energy, ~4e-15 U; 1e-12 U leaves a factor 250. Without the compensated
-#: update and the corner differences the 3-slab track reaches 4e-9 U in 1000 steps.
+#: update and the corner differences the 3-slab track reached 3.8e-9 U in 1000 steps (2.9e-15 now).
 REST_KINETIC_TO_STRAIN = 1e-12
 
 
