@@ -58,19 +58,20 @@ def copy_bandwidth(device, nbytes=1 << 28) -> float:
 
 def element_bytes(model) -> int:
     """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
-    Prony offset read (40 B) and 8 corner forces written (96 B); per node u and v read once
-    (24 B); Prony histories read and written (2 × 24 B per term); the per-class data (a few
-    hundred classes) stays in cache and is not counted."""
+    Prony offset read (40 B) and 8 corner forces written (96 B); per node u, its remainder
+    and v read once (36 B); Prony histories read and written (2 × 24 B per term); the per-class
+    data (a few hundred classes) stays in cache and is not counted."""
     M, N = model.hex_count, model.node_count
-    return M * (40 + 96) + N * 24 + model.prony_history_count * 24 * 2
+    return M * (40 + 96) + N * 36 + model.prony_history_count * 24 * 2
 
 
 def step_bytes(model) -> int:
     """Compulsory bytes of a whole step: the element pass, then the integrator's gather (corner
-    forces 96 B and incidence 32 B per element; per node mass, free mask, constant force, u, v,
-    force buffers read and cleared, u and v written: 4 + 12·11 B)."""
+    forces 96 B and incidence 32 B per element; per node mass, free mask, constant force, u,
+    its remainder, v, force buffers read and cleared, u, remainder and v written: 4 + 12·13 B,
+    and the 4 B start of its incidence range)."""
     M, N = model.hex_count, model.node_count
-    return element_bytes(model) + M * (96 + 32) + N * (4 + 12 * 11 + 4)
+    return element_bytes(model) + M * (96 + 32) + N * (4 + 12 * 13 + 4)
 
 
 def main(argv=None):
