@@ -22,10 +22,16 @@ from harness import git_commit  # noqa: E402
 QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN")
 
 
+#: keys that do not change the physics of a run (besides the preset being compared)
+NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale")}
+
+
 def _case_without_preset(run: Path) -> dict:
     case = tomllib.loads((run / "case.toml").read_text())
     case.get("track", {}).pop("preset", None)
-    case.get("run", {}).pop("device", None)
+    for section, keys in NOT_PHYSICS.items():
+        for k in keys:
+            case.get(section, {}).pop(k, None)
     return case
 
 
