@@ -184,3 +184,13 @@ def test_usd_stage_has_the_track_and_the_vehicle(tmp_path):
     snaps = np.load(out / "snapshots.npz")
     points = UsdGeom.Mesh(stage.GetPrimAtPath("/warptrack/parts/rail")).GetPointsAttr()
     assert len(points.GetTimeSamples()) == len(snaps["time"]) >= 2
+
+
+def test_short_model_warns_of_the_wheel_landing_on_the_rail_end():
+    """7 slabs: the rear wheelset starts 6.7 m before the rail and would land on the settled rail
+    end (245 kN in a 7-slab run against 122 kN on 21 slabs): the scenario says so and names the
+    slab count that keeps it on the track (11: two more slab pitches on each side)."""
+    from warptrack.scenario import build_scenario
+
+    with pytest.warns(UserWarning, match=r"track\.slabs >= 11"):
+        build_scenario(load_case(None, {"track.slabs": 7}))

@@ -20,6 +20,7 @@ field measurement sees them; downward displacement and compressive stress positi
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +68,14 @@ class Scenario:
     build_s: float = 0.0
 
 
+def _slabs_for(geometry, x_last: float, rail_start: float) -> int:
+    """Smallest odd slab count that keeps a wheelset starting at x_last [m] on the model (the
+    probe slab is the middle one, so every extra pair of slabs moves the start by one slab pitch)."""
+    pitch = geometry.slab_length + geometry.slab_gap
+    pairs = math.ceil((rail_start - x_last) / pitch)
+    return geometry.slab_count + 2 * pairs
+
+
 def build_scenario(case: Case) -> Scenario:
     """Build the track model, attach the vehicle, define the probes and the run length."""
     import time
@@ -97,6 +106,15 @@ def build_scenario(case: Case) -> Scenario:
     x_lead_end = min(probe.x + last + END_AFTER_PROBE, geometry.length - 1.0)
     if case.duration > 0:
         x_lead_end = x_lead_start + case.speed * case.duration
+    rail_start = min(float(np.min(r.x)) for r in rails)
+    x_last = x_lead_start - float(offsets.max())
+    if x_last < rail_start and x_lead_end - float(offsets.max()) > rail_start:
+        warnings.warn(
+            f"the last wheelset starts {rail_start - x_last:.2f} m before the model's first rail node and "
+            f"rolls onto the rail end during the run: beyond the model it meets a rigid rail at u = 0 while "
+            f"the rail end has settled under self-weight, so it lands on a step (an impact that is not in the "
+            f"track). Use more slabs (track.slabs >= {_slabs_for(geometry, x_last, rail_start)}) or a shorter run.",
+            stacklevel=2)
     if case.irregularity_class == 0:
         profiles = None
     else:
