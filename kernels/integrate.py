@@ -14,8 +14,9 @@ update u + Δt v is formed in float64 from (u, remainder) and split again into t
 float32 and what it leaves out. Without it a node under a static settlement of millimetres
 cannot move by less than one float32 ulp (~5e-10 m at 5 mm) per step: at Δt ≈ 1.5 µs any
 velocity below ~3e-4 m/s stalls, the force keeps working while the position stands still, and
-the energy balance drifts (the far field of a preloaded subgrade lives exactly there). Every
-force kernel still reads the float32 displacement; the remainder only feeds the integrator.
+the energy balance drifts (the far field of a preloaded subgrade lives exactly there). The
+element kernel adds the remainders to its corner differences; the other force kernels read the
+float32 displacement alone.
 """
 
 import warp as wp

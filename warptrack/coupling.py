@@ -703,9 +703,8 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     hg_mode = (k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous"
                else solver.hourglass_mode)
     hg = solver.hourglass_coefficients(False)
-    empty = dict(v2=wp.zeros(0, dtype=wp.vec2, device=d), v3d=wp.zeros(0, dtype=wp.vec3d, device=d),
-                 v2d=wp.zeros(0, dtype=wp.vec2d, device=d), v6=wp.zeros(0, dtype=k_hex8.vec6, device=d),
-                 v3=wp.zeros(0, dtype=wp.vec3, device=d))
+    empty = dict(v2=solver._empty_vec2, v3d=solver._empty_vec3d, v2d=solver._empty_vec2d,
+                 v6=solver._empty_vec6, v3=solver._empty_vec3)  # the solver's cached empties
     prony = wp.zeros(0, dtype=k_hex8.vec6, device=d)
     x_dev = wp.zeros(N, dtype=wp.vec3, device=d)
     zero = wp.zeros(N, dtype=wp.vec3, device=d)

@@ -97,8 +97,9 @@ class State:
     Attributes:
         node_u: displacement u_n [m] (N, vec3), float32 nearest to the exact value.
         node_u_lo: what ``node_u`` leaves out of u_n [m] (N, vec3): the compensated-summation
-            remainder of the integrator (below one float32 ulp of ``node_u``; read by no force
-            kernel). :meth:`set_displacement` writes both from a float64 field.
+            remainder of the integrator (below one float32 ulp of ``node_u``; the element kernel
+            adds it to its corner differences). :meth:`set_displacement` writes both from a
+            float64 field.
         node_v: velocity v_{n−1/2} [m/s] (N, vec3).
         time: simulated time [s] (1, float64), kept on the device.
         hex_prony: Prony history stresses h_i [Pa] (model.prony_history_count, vec6).

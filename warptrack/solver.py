@@ -240,14 +240,15 @@ class ExplicitSolver:
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         self.hex_force = wp.zeros((model.hex_count, 8), dtype=wp.vec3, device=d)
-        for shape, dtype in (((0, 8), wp.vec3), (0, float), (0, wp.vec3)):
-            _empty(model, shape, dtype)  # allocated here, never inside a graph capture
+        # unused optional kernel arguments: one cache, filled here, never inside a graph capture
+        _empty(model, (0, 8), wp.vec3)
+        _empty(model, 0, float)
         self._hex_force_flat = self.hex_force.flatten()
-        self._empty_vec2 = wp.zeros(0, dtype=wp.vec2, device=d)
-        self._empty_vec3d = wp.zeros(0, dtype=wp.vec3d, device=d)
-        self._empty_vec2d = wp.zeros(0, dtype=wp.vec2d, device=d)
-        self._empty_vec6 = wp.zeros(0, dtype=k_hex8.vec6, device=d)
-        self._empty_vec3 = wp.zeros(0, dtype=wp.vec3, device=d)
+        self._empty_vec2 = _empty(model, 0, wp.vec2)
+        self._empty_vec3d = _empty(model, 0, wp.vec3d)
+        self._empty_vec2d = _empty(model, 0, wp.vec2d)
+        self._empty_vec6 = _empty(model, 0, k_hex8.vec6)
+        self._empty_vec3 = _empty(model, 0, wp.vec3)
         self._zero_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._scratch_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
