@@ -112,3 +112,53 @@ def test_cpu_and_cuda_agree():
         model, solver, tip = V.cantilever((20, 2, 2), dev)
         out.append(V.static_tip_deflection(model, solver, tip)[0])
     np.testing.assert_allclose(out[1], out[0], rtol=1e-5)
+
+
+DASHPOT_C = 1.0e3
+"""Dashpot of the stable-step test [N·s/m]: with 1 kg nodes its limit 2m/c = 2 ms is far below the
+soft cube's own element limit, so the dashpots alone set the step."""
+
+
+def _dashpot_cube(device, pair: bool):
+    """A 1 m cube of 8 kg/m³ (1 kg per node) and E = 1 Pa, with a grounded x, y, z dashpot at every
+    node (``pair`` False) or one z dashpot between nodes 0 and 1 (``pair`` True)."""
+    b = ModelBuilder()
+    b.add_block("cube", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (1, 1, 1),
+                b.add_material(Material(name="soft", density=8.0, youngs_modulus=1.0, poisson=0.3)))
+    if pair:
+        b.add_connector(0, 1, damping=DASHPOT_C, axis=2)
+    else:
+        for n in range(8):
+            for ax in range(3):
+                b.add_connector(n, -1, damping=DASHPOT_C, axis=ax)
+    return b.finalize(device)
+
+
+@pytest.mark.parametrize("pair", [False, True])
+def test_dashpot_stable_step(device, pair):
+    """A dashpot whose force lags half a step multiplies the relative velocity by 1 − λΔt per step
+    (λ = c/m grounded, 2c/m between two equal masses), so the exact limit is Δt = 2/λ. The solver's
+    step is that limit times its safety factor (the Gershgorin bound is exact for these two cases;
+    the x, y, z dashpots of one node act on different DOFs and do not add up); stepping at the
+    solver's Δt the velocity decays, at 1.05 × the limit it grows by 1.1 per step."""
+    model = _dashpot_cube(device, pair)
+    solver = ExplicitSolver(model)
+    m = 1.0
+    limit = 2.0 * m / (2.0 * DASHPOT_C) if pair else 2.0 * m / DASHPOT_C
+    np.testing.assert_allclose(solver.stable_dt(), solver.config.safety_factor * limit, rtol=1e-12)
+
+    def grow(dt):
+        a, b = model.state(), model.state()
+        v0 = np.zeros((8, 3), dtype=np.float32)
+        if pair:
+            v0[0, 2], v0[1, 2] = 1.0, -1.0
+        else:
+            v0[:] = 1.0
+        a.node_v.assign(v0)
+        for _ in range(100):
+            solver.step(a, b, Control(), dt)
+            a, b = b, a
+        return float(np.abs(a.node_v.numpy()).max())
+
+    assert grow(solver.stable_dt()) < 1.0
+    assert grow(1.05 * limit) > 1e3

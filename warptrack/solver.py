@@ -227,6 +227,33 @@ def element_stable_dt(model: Model) -> float:
     return float(2.0 / omega.max())
 
 
+def dashpot_rates(model: Model) -> np.ndarray:
+    """Gershgorin bound of the damping rate λ of every node DOF [1/s], shape [N, 3]: the largest
+    eigenvalue of M⁻¹C for the connectors' and absorbing faces' dashpots does not exceed
+    max λ_i, λ_i = Σ_d c_d (1/m_i + 1/√(m_i m_j)) over the dashpots d on DOF i (m_j the mass of
+    the dashpot's other node [kg]; grounded dashpots and faces: c_d/m_i). Fixed DOFs get 0."""
+    mass = model.host["node_mass"]
+    lam = np.zeros((model.node_count, 3))
+    con = model.host["connectors"]
+    if len(con):
+        a = con[:, 0].astype(int)
+        b = con[:, 1].astype(int)
+        c = con[:, 3]
+        axes = np.asarray(model.host["connector_axis"], dtype=int)
+        mask = np.where(axes[:, None] >= 0, np.eye(3)[np.maximum(axes, 0)], 1.0)  # [C, 3]
+        grounded = b < 0
+        mb = mass[np.maximum(b, 0)]
+        cross = np.where(grounded, 0.0, 1.0 / np.sqrt(mass[a] * mb))
+        np.add.at(lam, a, (c * (1.0 / mass[a] + cross))[:, None] * mask)
+        nb = ~grounded
+        np.add.at(lam, b[nb], (c[nb] * (1.0 / mb[nb] + cross[nb]))[:, None] * mask[nb])
+    fn = model.host["face_nodes"]
+    if len(fn):
+        c_face = 0.25 * model.host["face_area"] * model.host["face_impedance"].max(axis=1)
+        np.add.at(lam, fn, (c_face[:, None] / mass[fn])[:, :, None] * np.ones(3))
+    return lam * model.host["node_free"]
+
+
 class ExplicitSolver:
     """Explicit central-difference solver over a :class:`Model`."""
 
@@ -270,12 +297,15 @@ class ExplicitSolver:
         mesh's highest frequency does not exceed it, so the bound is rigorous; for a free cube at
         ν = 0.3 it is 0.735 L/c_d (the one-point element's breathing mode), tighter than the 1-D
         estimate L/c_d. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b). Dashpots (connectors and
-        absorbing faces): Δt = 2 m / c_node for the damping each node carries.
+        absorbing faces), whose force lags by half a step: Δt = 2/λ_max(M⁻¹C), bounded per DOF by
+        Gershgorin's theorem, λ ≤ Σ_d c_d (1/m_i + 1/√(m_i m_j)) over the dashpots d acting on node
+        i's DOF (m_j the other node's mass; a grounded dashpot or an absorbing face has no second
+        term). An axis-aligned connector acts on its own axis only; a connector along all three
+        axes and an absorbing face (its larger impedance) count on every axis.
         """
         m = self.model
         dt = element_stable_dt(m) * (math.sqrt(1 + self.config.bulk_linear ** 2) - self.config.bulk_linear)
         mass = m.host["node_mass"]
-        c_node = np.zeros(m.node_count)
         con = m.host["connectors"]
         if len(con):
             a = con[:, 0].astype(int)
@@ -284,14 +314,9 @@ class ExplicitSolver:
             omega = np.sqrt(con[:, 2] * inv_m)
             if np.any(omega > 0):
                 dt = min(dt, float(2.0 / omega.max()))
-            np.add.at(c_node, a, con[:, 3])
-            np.add.at(c_node, b[b >= 0], con[b >= 0, 3])
-        fn = m.host["face_nodes"]
-        if len(fn):
-            c_face = 0.25 * m.host["face_area"] * m.host["face_impedance"].max(axis=1)
-            np.add.at(c_node, fn, c_face[:, None])
-        if np.any(c_node > 0):
-            dt = min(dt, float(np.min(2.0 * mass[c_node > 0] / c_node[c_node > 0])))
+        lam = dashpot_rates(m)
+        if np.any(lam > 0):
+            dt = min(dt, float(2.0 / lam.max()))
         for ext in m.extensions.values():
             if hasattr(ext, "stable_dt"):
                 dt = min(dt, ext.stable_dt(m))
