@@ -477,7 +477,8 @@ class VehicleCoupling:
         factor): 2/ω_max of the vehicle with every contact a linear spring of the Hertz stiffness
         at :data:`CONTACT_LOAD_FACTOR` × its static load (wheels on a rigid rail); 2/ω of each
         contact spring between its wheel and the lightest rail-top node of its rail; and
-        2m/c for each DOF's own dashpot (the lagged damping's limit)."""
+        2/λ_max(M⁻¹C) of the suspension dashpots (the lagged damping's limit; exact eigenvalue
+        of the small vehicle matrices)."""
         s = self.system
         P = np.maximum(self.static_loads, 1.0) * CONTACT_LOAD_FACTOR
         k_h = 1.5 * np.cbrt(P) / s.hertz_g
@@ -490,9 +491,9 @@ class VehicleCoupling:
             m_node = mass[self.rails[s.wheel_rail[c]].node].min()
             omega2 = max(omega2, k_h[c] * (1.0 / s.mass[s.wheel_dof[c]] + 1.0 / m_node))
         dt = 2.0 / math.sqrt(omega2)
-        cd = np.diag(s.damping)
-        if np.any(cd > 0):
-            dt = min(dt, float(np.min(2.0 * s.mass[cd > 0] / cd[cd > 0])))
+        lam = np.linalg.eigvalsh(minv[:, None] * s.damping * minv[None, :]).max()
+        if lam > 0:
+            dt = min(dt, float(2.0 / lam))
         return dt
 
     def energies(self, state) -> dict[str, float]:
