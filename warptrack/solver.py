@@ -227,6 +227,13 @@ def element_stable_dt(model: Model) -> float:
     return float(2.0 / omega.max())
 
 
+DIRECT_MAX_DOFS = 300_000
+"""Largest model (3 × nodes) that :meth:`ExplicitSolver.solve_static` factorises directly on a CPU
+device with ``method="auto"``. Measured with SuperLU (COLAMD) on a 24 GB workstation: the paper
+preset's half model (219k DOFs) factorises in about 2 minutes; the fine preset on 11 slabs (465k
+DOFs) ran out of memory. Larger models use matrix-free CG."""
+
+
 def dashpot_rates(model: Model) -> np.ndarray:
     """Gershgorin bound of the damping rate λ of every node DOF [1/s], shape [N, 3]: the largest
     eigenvalue of M⁻¹C for the connectors' and absorbing faces' dashpots does not exceed
@@ -401,8 +408,8 @@ class ExplicitSolver:
         linear (small strain), so one CG solve per increment is exact to ``tol`` (relative residual).
         ``method``: ``"cg"`` (matrix-free on the device), ``"direct"`` (the same operator assembled
         on the host, :mod:`warptrack.static`, sparse LU: exact, for models up to a few 10⁵ DOFs;
-        the factorisation is cached per Δt) or ``"auto"`` (direct on CPU devices up to 6·10⁵
-        DOFs, CG otherwise). Velocities are zero in ``state_out``. Returns {iterations, residual,
+        the factorisation is cached per Δt) or ``"auto"`` (direct on CPU devices up to
+        :data:`DIRECT_MAX_DOFS`, CG otherwise). Velocities are zero in ``state_out``. Returns {iterations, residual,
         tolerance, method}.
         """
         import warp.optim.linear as wpl
@@ -447,7 +454,7 @@ class ExplicitSolver:
                           wp.vec3(*control.gravity)],
                   outputs=[s["rhs"]], device=d)
         if method == "auto":
-            method = "direct" if (d.is_cpu and 3 * N <= 600_000) else "cg"
+            method = "direct" if (d.is_cpu and 3 * N <= DIRECT_MAX_DOFS) else "cg"
         if method not in ("cg", "direct"):
             raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
         if method == "direct":
