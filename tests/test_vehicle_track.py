@@ -93,6 +93,34 @@ def test_host_static_solve_matches_solver(device):
     np.testing.assert_array_equal(m.node_f_const.numpy(), 0.0)  # restored after the solve
 
 
+
+def test_host_static_solve_viscoelastic_track(device):
+    """With the CA mortar's Prony series (long-term moduli at dt = inf) the host CG, used on the
+    CPU for models too large for the direct LU, gives the solver's own fully relaxed solve (direct
+    LU on the CPU, CG on a GPU): a 3-slab coarse track under self-weight. Tolerance as in the
+    elastic case (both stop at a relative residual 1e-7 with a float32 operator: 1e-4 of the
+    peak); a material acting with its instantaneous modulus would change the CA mortar's
+    compression by the Prony weight (O(10 %)). No Prony history is left."""
+    import warnings
+
+    from warptrack.track.geometry import TrackGeometry
+    from warptrack.track.materials import track_materials
+    from warptrack.track.model import build_track_model
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the coarse preset's element-size warning
+        m, _ = build_track_model(TrackGeometry(slab_count=3), track_materials(20.0), "coarse", device)
+    assert m.prony_history_count > 0
+    sol = ExplicitSolver(m)
+    a, b, c = m.state(), m.state(), m.state()
+    solve_static_with_loads(sol, a, b, GRAVITY, None, tol=1e-7, method="solver")
+    c.hex_prony.fill_(1.0)  # must be cleared
+    host_static_solve(sol, a, c, GRAVITY, None, tol=1e-7)
+    ub, uc = b.node_u.numpy(), c.node_u.numpy()
+    assert np.abs(ub).max() > 1e-4  # self-weight settlement (~1 mm)
+    np.testing.assert_allclose(uc, ub, rtol=0, atol=1e-4 * np.abs(ub).max())
+    np.testing.assert_array_equal(c.hex_prony.numpy(), 0.0)
+
 STATIC_FORCE_RTOL = 0.005
 """Brief's bound on the wheel forces of the standing vehicle. The preload makes the first step
 exact up to float32 rounding of u (u ≈ 1 mm → 6e-11 m on δ ≈ 7.3e-5 m: rel 1e-6 on the force);

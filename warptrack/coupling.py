@@ -261,15 +261,19 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
     (shape [node_count, 3]) on top of the model's loads and gravity.
 
     ``method``: ``"solver"`` = ``solver.solve_static``; ``"host"`` = :func:`host_static_solve`
-    (the same CG with numpy vector algebra, the CPU work-around); ``"auto"`` = host on CPU
-    devices for elastic models, the solver otherwise.
+    (the same CG with numpy vector algebra, the CPU work-around); ``"auto"`` = on CPU devices the
+    host CG, except for viscoelastic models small enough for the solver's direct LU
+    (:data:`warptrack.solver.DIRECT_MAX_DOFS`); the solver on GPUs.
 
     Work-around: ``solve_static`` does not see extensions, so the loads are added to
     ``model.node_f_const`` for its solve and the original is restored afterwards (the model is
     unchanged on return)."""
     model = solver.model
     if method == "auto":
-        method = "host" if (model.device.is_cpu and not model.prony_history_count) else "solver"
+        from .solver import DIRECT_MAX_DOFS
+
+        small = 3 * model.node_count <= DIRECT_MAX_DOFS
+        method = "host" if (model.device.is_cpu and not (model.prony_history_count and small)) else "solver"
     if method == "host":
         return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol)
     if method != "solver":
@@ -691,22 +695,21 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     Work-around for CPU devices: ``warp.optim.linear.cg`` reduces its dot products with tile
     kernels that cost ~30 ms per call on the CPU (Warp 1.19), 30× the operator, so a rail solve
     of ~4000 iterations took minutes. Same equations, same preconditioner
-    (``solver._jacobi_inverse``), same stopping rule (relative residual ``tol``)."""
+    (``solver._jacobi_inverse``), same stopping rule (relative residual ``tol``). Viscoelastic
+    (Prony) materials act with their long-term moduli (dt = inf, as in ``solve_static``) and
+    ``state_out`` keeps no Prony history."""
     from . import solver as solver_mod
     from .kernels import hex8 as k_hex8
 
     model = solver.model
     d = model.device
     N = model.node_count
-    if model.prony_history_count:
-        raise NotImplementedError("host_static_solve: viscoelastic (Prony) models: use "
-                                  "solver.solve_static")
     hg_mode = (k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous"
                else solver.hourglass_mode)
     hg = solver.hourglass_coefficients(False)
     empty = dict(v2=solver._empty_vec2, v3d=solver._empty_vec3d, v2d=solver._empty_vec2d,
                  v6=solver._empty_vec6, v3=solver._empty_vec3)  # the solver's cached empties
-    prony = wp.zeros(0, dtype=k_hex8.vec6, device=d)
+    prony_in, prony_out = solver._zero_prony, solver._scratch_prony  # dt = inf: no history
     x_dev = wp.zeros(N, dtype=wp.vec3, device=d)
     zero = wp.zeros(N, dtype=wp.vec3, device=d)
     out = wp.zeros(N, dtype=wp.vec3, device=d)
@@ -718,8 +721,8 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
             x_dev.assign(u_np.astype(np.float32))
             u_dev = x_dev
         out.zero_()
-        solver_mod.eval_hex8_forces(model, hg_mode, hg, u_dev, zero, prony, empty["v3d"], math.inf,
-                                    1.0, 0.0, 0.0, 0, prony, empty["v2"], empty["v3d"], empty["v6"],
+        solver_mod.eval_hex8_forces(model, hg_mode, hg, u_dev, zero, prony_in, empty["v3d"], math.inf,
+                                    1.0, 0.0, 0.0, 0, prony_out, empty["v2"], empty["v3d"], empty["v6"],
                                     out)
         solver_mod.eval_connector_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v3"],
                                          empty["v2d"], out)
@@ -762,4 +765,6 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     state_out.time.assign(state_in.time.numpy())
     state_out.set_displacement(u0 + du)
     state_out.node_v.zero_()
+    if model.prony_history_count:
+        state_out.hex_prony.zero_()
     return {"iterations": it, "residual": float(res), "tolerance": float(atol)}
