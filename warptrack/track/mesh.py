@@ -119,12 +119,14 @@ PRESETS = {
         slab_dy=0.25, base_dy=0.3, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=2,
         slab_cells_z=2, ca_cells_z=1, base_cells_z=2, surface_cells_z=1, bottom_cells_z=2, body_cells_z=3,
     ),
-    # Twice the paper's density along every direction of the track bed (about 8x the elements).
+    # Twice the paper's density along every direction (rail, track bed and subgrade; about 8x
+    # the elements): every count doubled, every size halved, so that coarse -> paper -> fine is a
+    # uniform refinement from paper on.
     "fine": MeshPreset(
-        name="fine", rail_cells_per_fastener=10, rail_web_cells=4, track_cells_per_fastener=4,
-        slab_dy=0.125, base_dy=0.15, subgrade_dy=0.6, patch_extent_y=0.45, patch_y_cells=3,
+        name="fine", rail_cells_per_fastener=12, rail_web_cells=4, track_cells_per_fastener=4,
+        slab_dy=0.125, base_dy=0.15, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=4,
         boss_radial_cells=2, notch_radial_cells=2,
-        slab_cells_z=4, ca_cells_z=2, base_cells_z=4, surface_cells_z=2, bottom_cells_z=4, body_cells_z=4,
+        slab_cells_z=4, ca_cells_z=2, base_cells_z=4, surface_cells_z=2, bottom_cells_z=4, body_cells_z=6,
     ),
 }
 
