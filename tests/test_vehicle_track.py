@@ -93,7 +93,6 @@ def test_host_static_solve_matches_solver(device):
     np.testing.assert_array_equal(m.node_f_const.numpy(), 0.0)  # restored after the solve
 
 
-
 def test_host_static_solve_viscoelastic_track(device):
     """With the CA mortar's Prony series (long-term moduli at dt = inf) the host CG, used on the
     CPU for models too large for the direct LU, gives the solver's own fully relaxed solve (direct
@@ -120,6 +119,7 @@ def test_host_static_solve_viscoelastic_track(device):
     assert np.abs(ub).max() > 1e-4  # self-weight settlement (~1 mm)
     np.testing.assert_allclose(uc, ub, rtol=0, atol=1e-4 * np.abs(ub).max())
     np.testing.assert_array_equal(c.hex_prony.numpy(), 0.0)
+
 
 STATIC_FORCE_RTOL = 0.005
 """Brief's bound on the wheel forces of the standing vehicle. The preload makes the first step

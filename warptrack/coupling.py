@@ -270,10 +270,10 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
     unchanged on return)."""
     model = solver.model
     if method == "auto":
-        from .solver import DIRECT_MAX_DOFS
+        from .solver import auto_static_method
 
-        small = 3 * model.node_count <= DIRECT_MAX_DOFS
-        method = "host" if (model.device.is_cpu and not (model.prony_history_count and small)) else "solver"
+        direct = model.prony_history_count and auto_static_method(model) == "direct"
+        method = "host" if (model.device.is_cpu and not direct) else "solver"
     if method == "host":
         return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol)
     if method != "solver":

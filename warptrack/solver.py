@@ -234,6 +234,12 @@ preset's half model (219k DOFs) factorises in about 2 minutes; the fine preset o
 DOFs) ran out of memory. Larger models use matrix-free CG."""
 
 
+def auto_static_method(model: Model) -> str:
+    """What ``solve_static(method="auto")`` uses: "direct" on CPU devices up to
+    :data:`DIRECT_MAX_DOFS`, "cg" otherwise."""
+    return "direct" if (model.device.is_cpu and 3 * model.node_count <= DIRECT_MAX_DOFS) else "cg"
+
+
 def dashpot_rates(model: Model) -> np.ndarray:
     """Gershgorin bound of the damping rate λ of every node DOF [1/s], shape [N, 3]: the largest
     eigenvalue of M⁻¹C for the connectors' and absorbing faces' dashpots does not exceed
@@ -454,7 +460,7 @@ class ExplicitSolver:
                           wp.vec3(*control.gravity)],
                   outputs=[s["rhs"]], device=d)
         if method == "auto":
-            method = "direct" if (d.is_cpu and 3 * N <= DIRECT_MAX_DOFS) else "cg"
+            method = auto_static_method(model)
         if method not in ("cg", "direct"):
             raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
         if method == "direct":
