@@ -33,7 +33,7 @@ def plot_run(out, columns, rows, summary, u_ref, sc) -> None:
     t = rows[:, col["time"]]
     p = sc.probe
     panels = [
-        ("rail displacement [mm]", -1e3 * (rows[:, col["u:rail"]] - u_ref[p.rail_top_node, 2])),
+        ("rail displacement (foot) [mm]", -1e3 * (rows[:, col["u:rail_foot"]] - u_ref[p.rail_foot_node, 2])),
         ("slab displacement [mm]", -1e3 * (rows[:, col["u:slab"]] - u_ref[p.slab_top_node, 2])),
         ("CA mortar displacement [mm]", -1e3 * (rows[:, col["u:ca_top"]] - u_ref[p.ca_top_node, 2])),
         ("CA mortar stress [kPa]", -1e-3 * (rows[:, col["s:ca_mortar"]] - rows[0, col["s:ca_mortar"]])),

@@ -6,8 +6,14 @@ Conventions of the outputs (all train-induced, relative to the track under self-
 field measurement sees them; downward displacement and compressive stress positive):
 
 - ``rail_displacement_mm``, ``slab_displacement_mm``, ``ca_mortar_displacement_mm``,
-  ``base_displacement_mm``: max of −Δu_z at the rail top, slab top, CA mortar top and base top
-  under the probe fastener [mm].
+  ``base_displacement_mm``: max of −Δu_z at the rail foot, slab top, CA mortar top and base top
+  under the probe fastener [mm]. The rail is measured at its foot (where field displacement
+  transducers sit): the rail-top node directly under the wheel also carries the local
+  indentation of a concentrated nodal load on a solid, which grows without bound as the rail
+  mesh is refined (about +1.5 % per halving of the rail cells, docs/static_convergence_cpu.json)
+  and which the Hertz spring already represents.
+- ``rail_head_displacement_mm``: the same at the rail-top centreline node (includes that
+  mesh-dependent indentation; for comparison with models that report the rail top) [mm].
 - ``ca_mortar_compression_mm``: max of Δu_z(bottom) − Δu_z(top) of the CA mortar there [mm].
 - ``ca_mortar_stress_kPa``: max of −Δσ_zz of the CA mortar element under the fastener [kPa].
 - ``ca_mortar_acceleration_g``: max |a_z| of the CA mortar top [g], a = dv/dt at the record
@@ -43,7 +49,7 @@ END_AFTER_PROBE = 3.0
 SUMMARY_KEYS = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_displacement_mm",
                 "ca_mortar_compression_mm", "ca_mortar_stress_kPa", "ca_mortar_acceleration_g",
                 "base_displacement_mm", "fastener_force_kN", "wheel_rail_force_kN",
-                "car_body_acceleration_m_s2")
+                "car_body_acceleration_m_s2", "rail_head_displacement_mm")
 
 
 @dataclass
@@ -132,7 +138,8 @@ def build_scenario(case: Case) -> Scenario:
 
     profile = ca_mortar_profile(model, info, slab=probe_slab)
     probes = ProbeSet()
-    for name, node in [("rail", probe.rail_top_node), ("slab", probe.slab_top_node),
+    for name, node in [("rail", probe.rail_top_node), ("rail_foot", probe.rail_foot_node),
+                       ("slab", probe.slab_top_node),
                        ("ca_top", probe.ca_top_node), ("ca_bottom", probe.ca_bottom_node),
                        ("base", probe.base_top_node)]:
         probes.add_node(name, node, 2)
@@ -203,7 +210,8 @@ def summarize(sc: Scenario, columns: list[str], rows: np.ndarray, u_ref: np.ndar
     out = {}
     if len(rows) == 0:
         return {k: math.nan for k in SUMMARY_KEYS}
-    out["rail_displacement_mm"] = 1e3 * float(np.max(-du("rail", p.rail_top_node)))
+    out["rail_displacement_mm"] = 1e3 * float(np.max(-du("rail_foot", p.rail_foot_node)))
+    out["rail_head_displacement_mm"] = 1e3 * float(np.max(-du("rail", p.rail_top_node)))
     out["slab_displacement_mm"] = 1e3 * float(np.max(-du("slab", p.slab_top_node)))
     out["ca_mortar_displacement_mm"] = 1e3 * float(np.max(-du("ca_top", p.ca_top_node)))
     out["base_displacement_mm"] = 1e3 * float(np.max(-du("base", p.base_top_node)))

@@ -117,11 +117,12 @@ def assemble_stiffness(model, hourglass: str = "stiffness", dt: float = math.inf
 
 
 def solve_direct(K: sp.csr_matrix, rhs: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Solve K_ff x_f = rhs_f (fixed DOFs zero) by sparse LU (SuperLU); x of shape (3N,)."""
+    """Solve K_ff x_f = rhs_f (fixed DOFs zero) by sparse LU (SuperLU); x of shape (3N,), or
+    (3N, k) for k right-hand sides ``rhs`` (3N, k) with one factorisation."""
     from scipy.sparse.linalg import splu
 
     f = np.flatnonzero(free)
     Kff = K[f][:, f].tocsc()
-    x = np.zeros(K.shape[0])
+    x = np.zeros((K.shape[0],) + np.shape(rhs)[1:])
     x[f] = splu(Kff, permc_spec="COLAMD").solve(rhs[f])
     return x
