@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,6 +140,41 @@ def get_preset(preset) -> MeshPreset:
         return PRESETS[preset]
     except (KeyError, TypeError):
         raise ValueError(f"mesh preset {preset!r} is not one of {sorted(PRESETS)}") from None
+
+
+#: The preset fields of each group of mesh directions (:func:`refine_preset`).
+REFINEMENT_GROUPS = {
+    "rail": ("rail_cells_per_fastener", "rail_web_cells"),
+    "track_z": ("slab_cells_z", "ca_cells_z", "base_cells_z"),
+    "track_y": ("slab_dy", "base_dy", "patch_y_cells", "boss_radial_cells", "notch_radial_cells"),
+    "x": ("track_cells_per_fastener",),
+    "subgrade": ("subgrade_dy", "surface_cells_z", "bottom_cells_z", "body_cells_z"),
+}
+
+
+def refine_preset(preset, name: str | None = None, **factors: int) -> MeshPreset:
+    """``preset`` refined by an integer factor per group of directions: the group's cell counts
+    multiplied and its cell sizes divided by the factor. Groups (:data:`REFINEMENT_GROUPS`):
+    ``rail`` (rail cells along x and over the web), ``track_z`` (slab, CA mortar and base through
+    their thickness), ``track_y`` (lateral cells of slab, base, joint patch, boss and notch),
+    ``x`` (slab, base and subgrade cells per fastener spacing), ``subgrade`` (through each
+    subgrade layer, and laterally beyond the base). All groups by 2 turn ``paper`` into ``fine``.
+
+    >>> refine_preset("paper", subgrade=4).body_cells_z
+    12
+    """
+    p = get_preset(preset)
+    changes = {}
+    for group, k in factors.items():
+        if group not in REFINEMENT_GROUPS:
+            raise ValueError(f"refine_preset: group {group!r} is not one of {sorted(REFINEMENT_GROUPS)}")
+        if not (isinstance(k, int) and 1 <= k <= 16):
+            raise ValueError(f"refine_preset: factor {group} = {k!r} is outside [1, 16] (an integer)")
+        for f in REFINEMENT_GROUPS[group]:
+            v = getattr(p, f)
+            changes[f] = v * k if isinstance(v, int) else v / k
+    label = name or "+".join([p.name] + [f"{g}{k}" for g, k in factors.items() if k != 1])
+    return dataclasses.replace(p, name=label, **changes)
 
 
 # -- grid lines ------------------------------------------------------------------------------------

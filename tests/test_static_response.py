@@ -1,0 +1,80 @@
+"""Static response of the track to wheel loads, and why the rail is measured at its foot.
+
+References: static equilibrium (the rail's ends are held along x only, so the fasteners carry the
+whole wheel load); the theory of a concentrated force on an elastic solid (Boussinesq, Flamant):
+the displacement under the point of application is unbounded, so the finite-element value at
+the loaded node grows without limit as the mesh is refined, while the displacement away from
+the load converges. The runs measure the rail at its foot for that reason (warptrack/scenario.py).
+"""
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from warptrack.track.mesh import PRESETS, refine_preset
+from warptrack.track.static_response import static_wheel_response
+
+#: the direct (LU, float64) solve leaves equilibrium residuals at rounding level
+EQUILIBRIUM_TOL = 1e-8
+#: ratio of successive changes under mesh halving: a convergent quantity of order p >= 1 tends
+#: to 2^-p <= 0.5; a logarithmically divergent one to 1. The foot's first ratio (coarse rail,
+#: 3 -> 6 -> 12 cells per fastener) is pre-asymptotic (0.70) and only its sign is checked.
+CONVERGING_RATIO = 0.5
+DIVERGING_RATIO = 0.9
+
+
+def _response(preset):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # element-size check of the coarse preset
+        return static_wheel_response(preset, slabs=3)
+
+
+def test_refine_preset_all_groups_by_two_is_fine():
+    """The fine preset is the paper preset refined by 2 in every group of directions."""
+    fine = refine_preset("paper", rail=2, track_z=2, track_y=2, x=2, subgrade=2)
+    assert dataclasses.replace(fine, name="fine") == PRESETS["fine"]
+    with pytest.raises(ValueError, match="group 'ballast'"):
+        refine_preset("paper", ballast=2)
+    with pytest.raises(ValueError, match=r"factor rail = 0 is outside \[1, 16\]"):
+        refine_preset("paper", rail=0)
+
+
+def test_static_wheel_load_equilibrium():
+    """All fasteners together carry the wheel loads (one wheel, a bogie's two)."""
+    r = _response("coarse")
+    W = r["wheel_load_N"]
+    for name, wheels in (("wheel", 1), ("bogie", 2)):
+        total = 1e3 * r["cases"][name]["fastener_total_force_kN"]
+        assert math.isclose(total, wheels * W, rel_tol=EQUILIBRIUM_TOL)
+        c = r["cases"][name]
+        # the load path: rail above slab above base, each pushed down
+        assert c["rail_head_displacement_mm"] > c["rail_displacement_mm"] > c["slab_displacement_mm"] > \
+            c["base_displacement_mm"] > 0
+
+
+def test_rail_foot_converges_rail_head_node_does_not():
+    """Refining the rail alone (coarse preset, rail cells ×1, 2, 4, 8): under one static wheel the
+    rail-foot displacement converges (successive changes shrink below half), the rail-top node
+    under the load does not (its changes stay constant: the local indentation of a concentrated
+    nodal force grows like log(1/h))."""
+    foot, head = [], []
+    for k in (1, 2, 4, 8):
+        c = _response(refine_preset("coarse", rail=k))["cases"]["wheel"]
+        foot.append(c["rail_displacement_mm"])
+        head.append(c["rail_head_displacement_mm"])
+    d_foot, d_head = np.diff(foot), np.diff(head)
+    assert np.all(d_foot > 0) and np.all(d_head > 0)  # both soften as the rail is refined
+    assert d_foot[2] / d_foot[1] < CONVERGING_RATIO
+    assert np.all(d_head[1:] / d_head[:-1] > DIVERGING_RATIO)
+
+
+def test_static_wheel_response_rejects_bad_input():
+    with pytest.raises(ValueError, match="slabs = 4 must be an odd integer >= 3"):
+        static_wheel_response("coarse", slabs=4)
+    with pytest.raises(ValueError, match="prony_dt"):
+        static_wheel_response("coarse", slabs=3, prony_dt=0.0)
+    with pytest.raises(ValueError, match="wheel_load"):
+        static_wheel_response("coarse", slabs=3, wheel_load=-1.0)

@@ -1,0 +1,127 @@
+"""Static response of the track to wheel loads: the quasi-static part of Table 8, without dynamics.
+
+A track engineer's first check of a track model is its static deflection under a wheel or a bogie
+(the "track stiffness"); a modeller's first check of a mesh is that this deflection converges as
+the mesh is refined. :func:`static_wheel_response` builds the track model, puts static vertical
+wheel loads on the rail-top line at given positions, solves K u = f exactly (sparse LU of the
+host-assembled operator of :mod:`warptrack.static`, the kernels' own stiffness) and reads the
+paper's probe quantities. ``benchmarks/static_convergence.py`` runs it over mesh variants
+(:func:`warptrack.track.mesh.refine_preset`).
+
+The CA mortar's Prony series acts with the factor of one increment ``prony_dt`` [s] (the time
+scale of the load: 0.03 s is a bogie passing its own wheelbase at 300 km/h); ``inf`` is the fully
+relaxed modulus.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+#: outputs of :func:`static_wheel_response`, per load case
+RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
+                 "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
+                 "fastener_total_force_kN")
+
+
+def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | None = None,
+                          wheel_load: float | None = None, prony_dt: float = 0.03,
+                          temperature_C: float = 20.0, hourglass: str = "enhanced", geometry=None,
+                          options=None) -> dict:
+    """Static response at the paper's probe (4th fastener of the middle slab) of the half model.
+
+    Args:
+        preset: mesh preset (name or :class:`MeshPreset`).
+        slabs: slab count [-] (odd, >= 3: the probe slab is the middle one) when ``geometry`` is None.
+        load_cases: name -> wheel positions relative to the probe [m] (each a static vertical wheel
+            load). Default ``wheel`` (one wheel over the probe) and ``bogie`` (a bogie's two wheels,
+            one over the probe, the other one wheelbase further).
+        wheel_load: load per wheel [N]; default the paper vehicle's static wheel load on one rail.
+        prony_dt: Prony increment [s] (> 0; ``math.inf`` fully relaxed).
+        temperature_C: CA mortar temperature [°C].
+        hourglass: the solver's hourglass control (``enhanced``, the runs' default, or ``stiffness``).
+        geometry, options: :class:`TrackGeometry`, :class:`TrackOptions` (default half model).
+
+    Returns:
+        {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
+        keys of :data:`RESPONSE_KEYS` (downward displacement and compressive stress positive):
+        rail foot, rail-top node, slab top and base top displacement [mm] on the probe's vertical
+        line, the CA mortar probe element's vertical stress [kPa], the probe fastener's vertical
+        force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
+        held along x only, so the fasteners carry all of it).
+    """
+    from ..coupling import RailTopLine, _scatter_line_load
+    from ..static import assemble_stiffness, prony_factor, solve_direct
+    from ..vehicle import PAPER_VEHICLE, static_wheel_loads
+    from .geometry import TrackGeometry
+    from .materials import track_materials
+    from .model import TrackOptions, build_track_model
+    from .probes import paper_probe
+
+    if geometry is None:
+        if not (isinstance(slabs, int) and slabs >= 3 and slabs % 2 == 1):
+            raise ValueError(f"static_wheel_response: slabs = {slabs!r} must be an odd integer >= 3")
+        geometry = TrackGeometry(slab_count=slabs)
+    if not (prony_dt > 0):
+        raise ValueError(f"static_wheel_response: prony_dt = {prony_dt!r} is outside (0, inf] s")
+    if load_cases is None:
+        load_cases = {"wheel": [0.0], "bogie": [0.0, 2.0 * PAPER_VEHICLE.half_wheelbase]}
+    if wheel_load is None:
+        wheel_load = float(np.max(static_wheel_loads(PAPER_VEHICLE)))
+    if not (math.isfinite(wheel_load) and wheel_load > 0):
+        raise ValueError(f"static_wheel_response: wheel_load = {wheel_load!r} is outside (0, inf) N")
+    t0 = time.perf_counter()
+    options = options or TrackOptions(half_model=True)
+    model, info = build_track_model(geometry, track_materials(temperature_C), preset, "cpu", options)
+    probe = paper_probe(model, info, slab=(geometry.slab_count + 1) // 2, fastener=4)
+    rail = RailTopLine(x=np.asarray(info.rails[-1].x, float), node=np.asarray(info.rails[-1].nodes))
+    N = model.node_count
+    rhs = np.zeros((3 * N, len(load_cases)))
+    for j, offsets in enumerate(load_cases.values()):
+        loads = np.zeros((N, 3))
+        for dx in offsets:
+            _scatter_line_load(loads, rail, probe.x + float(dx), (0.0, 0.0, -wheel_load))
+        rhs[:, j] = loads.ravel()
+    t1 = time.perf_counter()
+    K = assemble_stiffness(model, hourglass, prony_dt)
+    free = model.host["node_free"].ravel() > 0
+    U = solve_direct(K, rhs, free).reshape(N, 3, len(load_cases))
+    t2 = time.perf_counter()
+
+    mesh = model.mesh
+    e = probe.ca_element
+    mat = int(mesh.hex_material[e])
+    m = model.materials[mat]
+    fac = prony_factor(model, prony_dt)[mat]
+    bulk = (m.lame_lambda + 2.0 * m.shear_modulus / 3.0) * fac[0]
+    mu = m.shear_modulus * fac[1]
+    grads = model.geometry.b[e]  # mean shape-function gradients [1/m], [8, 3]
+    con = model.host["connectors"]
+    vertical = np.asarray(info.fastener_connectors)[..., 2].ravel()
+    ca, cb = con[vertical, 0].astype(np.int64), con[vertical, 1].astype(np.int64)
+    ck = con[vertical, 2]
+    out = {"elements": int(model.hex_count), "nodes": int(N), "dofs": int(free.sum()),
+           "build_s": t1 - t0, "solve_s": t2 - t1, "wheel_load_N": wheel_load, "cases": {}}
+    for j, name in enumerate(load_cases):
+        u = U[:, :, j]
+        grad = u[mesh.hexes[e]].T @ grads  # du_i/dx_j [-]
+        eps = 0.5 * (grad + grad.T)
+        tr = float(np.trace(eps))
+        szz = bulk * tr + 2.0 * mu * (eps[2, 2] - tr / 3.0)  # one-point stress [Pa]
+        force = 0.0
+        for c in np.atleast_1d(probe.vertical_connectors):
+            a, b, k, _ = con[int(c)]
+            force += k * (u[int(a), 2] - (u[int(b), 2] if b >= 0 else 0.0))
+        total = float(np.sum(ck * (u[ca, 2] - np.where(cb >= 0, u[np.maximum(cb, 0), 2], 0.0))))
+        out["cases"][name] = {
+            "rail_displacement_mm": float(-1e3 * u[probe.rail_foot_node, 2]),
+            "rail_head_displacement_mm": float(-1e3 * u[probe.rail_top_node, 2]),
+            "slab_displacement_mm": float(-1e3 * u[probe.slab_top_node, 2]),
+            "base_displacement_mm": float(-1e3 * u[probe.base_top_node, 2]),
+            "ca_mortar_stress_kPa": -1e-3 * szz,
+            "fastener_force_kN": float(1e-3 * abs(force)),
+            "fastener_total_force_kN": 1e-3 * abs(total),
+        }
+    return out
