@@ -73,7 +73,7 @@ def test_preloaded_track_stays_at_rest(device, three_slab_track):
     solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
     ctl = Control(gravity=(0.0, 0.0, -9.81))
     a, b = model.state(), model.state()
-    solver.solve_static(a, b, ctl, method="direct" if device == "cpu" else "cg")
+    solver.solve_static(a, b, ctl, method="direct")  # exact on every device (CG stops at 1e-7)
     a.assign(b)
     dt = solver.stable_dt()
     for _ in range(1000):

@@ -19,6 +19,8 @@ from warptrack.runner import Recorder, ProbeSet, load_checkpoint, run_loop
 from warptrack.scenario import SUMMARY_KEYS
 
 SMALL = ["--set", "track.slabs=3", "--set", "run.duration_s=0.002", "--quiet"]
+#: full-width against half-model wheel forces (see the test)
+FULL_HALF_WHEEL_TOL = 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +46,20 @@ def test_run_writes_the_run_directory(run_dir):
     assert header == cols
     for name in ("case.toml", "model.npz", "ca_mortar_plan.npz", "figure10_histories.png", "figure11_table8.png"):
         assert (run_dir / name).exists(), name
+
+
+def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
+    """The full-width model (both rails, the same vertical profile under each) runs, and by
+    symmetry its wheels feel what the half model's wheel does: the wheel-rail force maxima agree
+    to 1e-6 (the vehicle is float64; the track's float32 displacement enters the Hertz approach,
+    ~1e-7 relative, with 10x margin). Regression: the full model once failed to build, one
+    irregularity profile for two rails."""
+    out = tmp_path / "full"
+    assert main(["run", "--out", str(out), *SMALL, "--set", "track.model_width=full"]) == 0
+    full = json.loads((out / "summary.json").read_text())
+    half = json.loads((run_dir / "summary.json").read_text())
+    assert full["status"] == "completed" and full["elements"] == 2 * half["elements"]
+    assert math.isclose(full["wheel_rail_force_kN"], half["wheel_rail_force_kN"], rel_tol=FULL_HALF_WHEEL_TOL)
 
 
 def test_case_toml_reproduces_the_case(run_dir):

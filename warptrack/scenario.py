@@ -127,7 +127,7 @@ def build_scenario(case: Case) -> Scenario:
         length = geometry.length + 2 * 60.0
         profile = Profile.random(FraPsd(track_class=case.irregularity_class), length=length, dx=0.05,
                                  seed=case.seed, x0=-60.0)
-        profiles = [profile]
+        profiles = [profile] * len(rails)  # the same vertical profile under both rails
     # contact averaged over one rail element: removes the element-passing artefact of a point
     # contact on a solid rail (tests/test_vehicle_track.py)
     patch = float(np.median(np.diff(rails[0].x)))
