@@ -23,7 +23,7 @@ QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_
 
 
 #: keys that do not change the physics of a run (besides the preset being compared)
-NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale")}
+NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale", "cuda_graph")}
 
 
 def _case_without_preset(run: Path) -> dict:

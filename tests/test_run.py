@@ -124,7 +124,7 @@ def test_geometry_keys_reach_the_track_model(tmp_path):
     assert np.allclose(np.diff(body_levels), 3.0)
 
 
-def _small_model():
+def _small_model(device="cpu"):
     from warptrack.builder import ModelBuilder
     from warptrack.materials import steel
     from warptrack.solver import ExplicitSolver
@@ -133,7 +133,7 @@ def _small_model():
     b.add_material(steel())
     b.add_block("beam", (0, 0, 0), (1.0, 0.1, 0.1), (10, 1, 1), 0)
     b.fix(b.add_node_set("root", where=lambda x, y, z: x < 1e-9))
-    model = b.finalize("cpu")
+    model = b.finalize(device)
     return model, ExplicitSolver(model)
 
 
@@ -165,6 +165,41 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     second = run_loop(solver, Control(), c, d, dt, 400, rec3, 10, tmp_path, 0.0, start_step=step, progress=False)
     np.testing.assert_array_equal(second["state"].node_u.numpy(), u_straight)
     np.testing.assert_array_equal(rec3.to_numpy(), rec.to_numpy())
+
+
+#: graph replay against eager launches on CUDA: the same kernels on the same inputs, differing
+#: only in the order of float32 atomic adds; 400 steps accumulate ~sqrt(400) roundings of 6e-8
+#: relative, 1e-5 leaves a 10x margin
+GRAPH_EAGER_TOL = 1e-5
+
+
+@pytest.mark.parametrize("record_every", [10, 7])
+def test_cuda_graph_chunks_match_eager_launches(device, tmp_path, record_every):
+    """`run_loop` on CUDA with the chunks captured as graphs (ChunkRunner) gives the run of
+    one-by-one launches: the final state and every probe record (an odd chunk checks that the
+    state buffers alternate as they do eagerly)."""
+    if not wp.get_device(device).is_cuda:
+        pytest.skip("CUDA graphs exist on CUDA devices only (on the CPU the runner launches eagerly)")
+    from warptrack.model import Control
+
+    model, solver = _small_model(device)
+    dt = solver.stable_dt()
+    probes = ProbeSet()
+    probes.add_node("tip", model.node_count - 1)
+    out = []
+    for graph in (False, True):
+        a, b = model.state(), model.state()
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+        rec = Recorder(model, probes, 100)
+        r = run_loop(solver, Control(), a, b, dt, 400, rec, record_every, tmp_path, 0.0, progress=False,
+                     graph=graph)
+        assert r["status"] == "completed" and r["steps_done"] == 400
+        out.append((r["state"].node_u.numpy(), rec.to_numpy()))
+    (u0, h0), (u1, h1) = out
+    scale = np.abs(u0).max()
+    np.testing.assert_allclose(u1, u0, rtol=0, atol=GRAPH_EAGER_TOL * scale)
+    assert h1.shape == h0.shape
+    np.testing.assert_allclose(h1, h0, rtol=0, atol=GRAPH_EAGER_TOL * np.abs(h0).max())
 
 
 def test_non_finite_state_stops_the_run_naming_the_node(tmp_path):

@@ -51,6 +51,8 @@ class Case:
         snapshot_every: mesh snapshot interval in steps for USD/VTK export, ≥ 0 (0: none); a
             multiple of ``record_every`` is used.
         usd: write a USD stage of the snapshots at the end (``snapshots.usd``).
+        cuda_graph: on CUDA devices, capture the steps of one record interval (and the probe
+            record) as a CUDA graph and replay it (no per-kernel launch cost); no effect on CPU.
         usd_scale: displacement magnification of the USD stage [-], > 0.
         geometry: track dimensions that differ from :class:`TrackGeometry`'s defaults, by field
             name, in SI ([m]; ``fasteners_per_slab`` a count). At the boundary the keys are
@@ -80,6 +82,7 @@ class Case:
     snapshot_every: int = 0
     usd: bool = False
     usd_scale: float = 1000.0
+    cuda_graph: bool = True
     geometry: dict = field(default_factory=dict)
     mesh: dict = field(default_factory=dict)
 
@@ -176,6 +179,7 @@ _KEYS = [
     ("run", "snapshot_every", "snapshot_every", _ident, int),
     ("run", "usd", "usd", _ident, bool),
     ("run", "usd_scale", "usd_scale", _ident, float),
+    ("run", "cuda_graph", "cuda_graph", _ident, bool),
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
 ]

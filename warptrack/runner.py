@@ -158,10 +158,56 @@ def load_checkpoint(path: Path):
         return int(f["step"]), state, f["history"]
 
 
+class ChunkRunner:
+    """``k`` explicit steps then one probe record, as kernel launches only.
+
+    On a CUDA device with ``graph`` the sequence is captured once per (start buffer, k) as a CUDA
+    graph and replayed, so a chunk costs one launch instead of ~20 per step; everything a step
+    reads that changes (time, vehicle position, histories) lives in device arrays, so replays
+    advance like fresh launches. If the capture fails, the runner warns and launches eagerly.
+    ``__call__(a, b, k)`` returns the (current, spare) states after the chunk.
+    """
+
+    def __init__(self, solver, control, dt: float, recorder, graph: bool = True):
+        self.solver, self.control, self.dt, self.recorder = solver, control, dt, recorder
+        self.device = solver.model.device
+        self.graph = bool(graph) and self.device.is_cuda
+        self._graphs = {}
+
+    def _launch(self, a, b, k):
+        for _ in range(k):
+            self.solver.step(a, b, self.control, self.dt)
+            a, b = b, a
+        self.recorder.record(a)
+        return a, b
+
+    def __call__(self, a, b, k: int):
+        if not self.graph:
+            return self._launch(a, b, k)
+        key = (id(a), id(b), k)
+        g = self._graphs.get(key)
+        if g is None:
+            try:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._launch(a, b, k)
+            except Exception as exc:  # pragma: no cover (CUDA only)
+                import warnings
+
+                warnings.warn(f"CUDA graph capture failed ({exc}); launching kernels one by one", stacklevel=2)
+                self.graph = False
+                return self._launch(a, b, k)
+            g = self._graphs[key] = cap.graph
+        wp.capture_launch(g)
+        return (a, b) if k % 2 == 0 else (b, a)
+
+
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,
              record_every: int, out: Path, checkpoint_every: float, start_step: int = 0,
-             progress: bool = True, energy_check=None, on_record=None) -> dict:
+             progress: bool = True, energy_check=None, on_record=None, graph: bool = True) -> dict:
     """Step ``steps`` times from ``start_step``; returns {status, steps_done, wall_s, final state}.
+
+    Steps go in chunks of ``record_every``, each followed by a probe record (:class:`ChunkRunner`;
+    with ``graph`` on a CUDA device a chunk is one captured CUDA graph).
 
     ``energy_check(state) -> str | None`` is called at each health check (about once a second of
     wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
@@ -183,14 +229,12 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
     t_check = t_ckpt = t_wall0
     n = start_step
     a, b = state_a, state_b
+    chunk_runner = ChunkRunner(solver, control, dt, recorder, graph)
     try:
         while n < steps:
             chunk = min(record_every, steps - n)
-            for _ in range(chunk):
-                solver.step(a, b, control, dt)
-                a, b = b, a
+            a, b = chunk_runner(a, b, chunk)
             n += chunk
-            recorder.record(a)
             if on_record is not None:
                 on_record(a, n)
             now = time.perf_counter()
@@ -368,7 +412,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
                 snapshot(state)
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
-                    case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record)
+                    case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
+                    graph=case.cuda_graph)
     rows = recorder.to_numpy()
     if snaps is not None:
         data = snaps.to_numpy()
