@@ -12,7 +12,7 @@
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
 # Results under $OUT.
 set -x
-export PYTHONPATH=/tmp/site PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
 [ -d warptrack/kernels ] || cp -r kernels warptrack/kernels   # source tree importable as installed
 DEADLINE=${DEADLINE:-$(( $(date +%s) + 590 ))}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv

@@ -3,7 +3,7 @@
 # same machine, warp in /tmp/site). Sweeps are resumable: a second call continues where a timed-out
 # one stopped. Tables, trends and plots (no histories) come back as one tarball under $OUT.
 set -x
-export PYTHONPATH=/tmp/site PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
 [ -d warptrack/kernels ] || cp -r kernels warptrack/kernels
 W=${STUDY_ROOT:-/tmp/studies}
 budget=${STUDY_BUDGET_S:-540}

@@ -167,17 +167,13 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     np.testing.assert_array_equal(rec3.to_numpy(), rec.to_numpy())
 
 
-#: graph replay against eager launches on CUDA: the same kernels on the same inputs, differing
-#: only in the order of float32 atomic adds; 400 steps accumulate ~sqrt(400) roundings of 6e-8
-#: relative, 1e-5 leaves a 10x margin
-GRAPH_EAGER_TOL = 1e-5
-
-
 @pytest.mark.parametrize("record_every", [10, 7])
 def test_cuda_graph_chunks_match_eager_launches(device, tmp_path, record_every):
     """`run_loop` on CUDA with the chunks captured as graphs (ChunkRunner) gives the run of
-    one-by-one launches: the final state and every probe record (an odd chunk checks that the
-    state buffers alternate as they do eagerly)."""
+    one-by-one launches: the final state and every probe record, bit for bit (an odd chunk checks
+    that the state buffers alternate as they do eagerly). Bit equality is expected: this beam has
+    only elements, whose corner forces are gathered per node without atomics (benchmarks/NOTES.md
+    §3), so the same kernels on the same inputs give the same bits in any launch mode."""
     if not wp.get_device(device).is_cuda:
         pytest.skip("CUDA graphs exist on CUDA devices only (on the CPU the runner launches eagerly)")
     from warptrack.model import Control
@@ -196,10 +192,8 @@ def test_cuda_graph_chunks_match_eager_launches(device, tmp_path, record_every):
         assert r["status"] == "completed" and r["steps_done"] == 400
         out.append((r["state"].node_u.numpy(), rec.to_numpy()))
     (u0, h0), (u1, h1) = out
-    scale = np.abs(u0).max()
-    np.testing.assert_allclose(u1, u0, rtol=0, atol=GRAPH_EAGER_TOL * scale)
-    assert h1.shape == h0.shape
-    np.testing.assert_allclose(h1, h0, rtol=0, atol=GRAPH_EAGER_TOL * np.abs(h0).max())
+    np.testing.assert_array_equal(u1, u0)
+    np.testing.assert_array_equal(h1, h0)
 
 
 def test_non_finite_state_stops_the_run_naming_the_node(tmp_path):
