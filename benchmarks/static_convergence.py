@@ -53,6 +53,18 @@ def preset_for(variant: str):
     return refine_preset(base, name=variant, **factors)
 
 
+def markdown(rec: dict, case: str = "bogie") -> str:
+    """A table of one load case over the variants of a record: value and change from ``paper``."""
+    keys = ["rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
+            "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN"]
+    short = ["rail foot [mm]", "rail head [mm]", "slab [mm]", "base [mm]", "CA stress [kPa]", "fastener [kN]"]
+    lines = ["| variant | hex | " + " | ".join(short) + " |", "|---|---|" + "---|" * len(keys)]
+    for v, r in rec["variants"].items():
+        c = r["cases"][case]
+        lines.append(f"| {v} | {r['elements']} | " + " | ".join(f"{c[k]:.4g}" for k in keys) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--slabs", type=int, default=5)
@@ -60,7 +72,13 @@ def main(argv=None) -> int:
     ap.add_argument("--prony-dt", type=float, default=0.03, help="Prony increment [s]")
     ap.add_argument("--temperature-c", type=float, default=20.0)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--report", type=Path, help="print the markdown table of a written record and stop")
     a = ap.parse_args(argv)
+    if a.report:
+        rec = json.loads(a.report.read_text())
+        for case in ("wheel", "bogie"):
+            print(f"load case {case}:\n" + markdown(rec, case) + "\n")
+        return 0
     import warp as wp
 
     from warptrack.track.static_response import static_wheel_response
