@@ -54,7 +54,7 @@ def preset_for(variant: str):
 
 
 def markdown(rec: dict, case: str = "bogie") -> str:
-    """A table of one load case over the variants of a record: value and change from ``paper``."""
+    """A table of one load case over the variants of a record (the values; changes are read off)."""
     keys = ["rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
             "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN"]
     short = ["rail foot [mm]", "rail head [mm]", "slab [mm]", "base [mm]", "CA stress [kPa]", "fastener [kN]"]

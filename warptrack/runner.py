@@ -185,20 +185,21 @@ class ChunkRunner:
         if not self.graph:
             return self._launch(a, b, k)
         key = (id(a), id(b), k)
-        g = self._graphs.get(key)
-        if g is None:
+        entry = self._graphs.get(key)
+        if entry is None:
             try:
                 with wp.ScopedCapture(device=self.device) as cap:
-                    self._launch(a, b, k)
+                    after = self._launch(a, b, k)  # recorded, not run: the replay below runs it
             except Exception as exc:  # pragma: no cover (CUDA only)
                 import warnings
 
                 warnings.warn(f"CUDA graph capture failed ({exc}); launching kernels one by one", stacklevel=2)
                 self.graph = False
                 return self._launch(a, b, k)
-            g = self._graphs[key] = cap.graph
-        wp.capture_launch(g)
-        return (a, b) if k % 2 == 0 else (b, a)
+            entry = self._graphs[key] = (cap.graph, after)
+        graph, after = entry
+        wp.capture_launch(graph)
+        return after
 
 
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,

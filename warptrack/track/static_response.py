@@ -100,8 +100,13 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     grads = model.geometry.b[e]  # mean shape-function gradients [1/m], [8, 3]
     con = model.host["connectors"]
     vertical = np.asarray(info.fastener_connectors)[..., 2].ravel()
-    ca, cb = con[vertical, 0].astype(np.int64), con[vertical, 1].astype(np.int64)
-    ck = con[vertical, 2]
+
+    def spring_force(u, ids) -> float:
+        """Σ k (u_a − u_b)_z over the connectors ``ids`` (b = −1: ground) [N]."""
+        ids = np.atleast_1d(ids).astype(np.int64)
+        a, b = con[ids, 0].astype(np.int64), con[ids, 1].astype(np.int64)
+        return float(np.sum(con[ids, 2] * (u[a, 2] - np.where(b >= 0, u[np.maximum(b, 0), 2], 0.0))))
+
     out = {"elements": int(model.hex_count), "nodes": int(N), "dofs": int(free.sum()),
            "build_s": t1 - t0, "solve_s": t2 - t1, "wheel_load_N": wheel_load, "cases": {}}
     for j, name in enumerate(load_cases):
@@ -110,18 +115,13 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         eps = 0.5 * (grad + grad.T)
         tr = float(np.trace(eps))
         szz = bulk * tr + 2.0 * mu * (eps[2, 2] - tr / 3.0)  # one-point stress [Pa]
-        force = 0.0
-        for c in np.atleast_1d(probe.vertical_connectors):
-            a, b, k, _ = con[int(c)]
-            force += k * (u[int(a), 2] - (u[int(b), 2] if b >= 0 else 0.0))
-        total = float(np.sum(ck * (u[ca, 2] - np.where(cb >= 0, u[np.maximum(cb, 0), 2], 0.0))))
         out["cases"][name] = {
             "rail_displacement_mm": float(-1e3 * u[probe.rail_foot_node, 2]),
             "rail_head_displacement_mm": float(-1e3 * u[probe.rail_top_node, 2]),
             "slab_displacement_mm": float(-1e3 * u[probe.slab_top_node, 2]),
             "base_displacement_mm": float(-1e3 * u[probe.base_top_node, 2]),
             "ca_mortar_stress_kPa": -1e-3 * szz,
-            "fastener_force_kN": float(1e-3 * abs(force)),
-            "fastener_total_force_kN": 1e-3 * abs(total),
+            "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors)),
+            "fastener_total_force_kN": 1e-3 * abs(spring_force(u, vertical)),
         }
     return out
