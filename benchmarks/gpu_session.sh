@@ -10,6 +10,8 @@
 #   tests   the CUDA test subset
 #   fine    the fine preset (half model) for mesh convergence
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
+#   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
+#           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
 set -x
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
@@ -39,8 +41,13 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     fine) run_case fine_half 150 --preset fine --width half ;;
     tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda" -p no:cacheprovider \
              tests/test_core.py tests/test_static.py tests/test_precision.py tests/test_hourglass.py \
-             tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
+             tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py tests/test_run.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
     studies) STUDY_BUDGET_S=$(( $(left) - 10 - ${RESERVE_S:-0} )) bash benchmarks/gpu_studies.sh ;;
+    ncu) for m in elastic prony; do
+           timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \
+             --set full python3 benchmarks/profile_kernels.py --device cuda:0 --size 1000000 --material $m \
+             > $OUT/ncu_$m.txt 2>&1; tail -5 $OUT/ncu_$m.txt
+         done ;;
     *) echo "unknown part $part" ;;
   esac
 done
