@@ -94,6 +94,7 @@ def eval_hex8_force(
     material_relax: wp.array(dtype=wp.int32),
     prony_g: wp.array(dtype=float),
     prony_tau: wp.array(dtype=float),
+    prony_stride: int,
     # State in:
     node_u: wp.array(dtype=wp.vec3),
     node_u_lo: wp.array(dtype=wp.vec3),
@@ -194,12 +195,13 @@ def eval_hex8_force(
             dsig0 = deviator(dsig0)
         gsum = float(0.0)
         hsum = wp.mat33(0.0)
-        offset = hex_prony_offset[e]
+        p = hex_prony_offset[e]
         for i in range(count):
             gi = prony_g[start + i]
             x = dt / prony_tau[start + i]
-            h = wp.exp(-x) * vec6_to_sym(hex_prony_in[offset + i]) + gi * prony_factor(x) * dsig0
-            hex_prony_out[offset + i] = sym_to_vec6(h)
+            slot = i * prony_stride + p
+            h = wp.exp(-x) * vec6_to_sym(hex_prony_in[slot]) + gi * prony_factor(x) * dsig0
+            hex_prony_out[slot] = sym_to_vec6(h)
             hsum += h
             gsum += gi
             if gi > 0.0:
@@ -263,7 +265,7 @@ def eval_hex8_force(
     # the increments dQ = K dq, kept in the element's history slots after its stress terms
     if count > 0 and (hourglass_mode == HOURGLASS_STIFFNESS or hourglass_mode == HOURGLASS_ENHANCED):
         start = material_prony_start[mat]
-        offset = hex_prony_offset[e] + count
+        p = hex_prony_offset[e]
         dQ0 = khg * (increment_scale * qd0)
         dQ1 = khg * (increment_scale * qd1)
         dQ2 = khg * (increment_scale * qd2)
@@ -286,14 +288,16 @@ def eval_hex8_force(
             x = dt / prony_tau[start + i]
             decay = wp.exp(-x)
             fac = gi * prony_factor(x)
-            ha = hex_prony_in[offset + 2 * i]
-            hb = hex_prony_in[offset + 2 * i + 1]
+            slot_a = (count + 2 * i) * prony_stride + p
+            slot_b = slot_a + prony_stride
+            ha = hex_prony_in[slot_a]
+            hb = hex_prony_in[slot_b]
             h0 = decay * wp.vec3(ha[0], ha[1], ha[2]) + fac * dQ0
             h1 = decay * wp.vec3(ha[3], ha[4], ha[5]) + fac * dQ1
             h2 = decay * wp.vec3(hb[0], hb[1], hb[2]) + fac * dQ2
             h3 = decay * wp.vec3(hb[3], hb[4], hb[5]) + fac * dQ3
-            hex_prony_out[offset + 2 * i] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
-            hex_prony_out[offset + 2 * i + 1] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
+            hex_prony_out[slot_a] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
+            hex_prony_out[slot_b] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
             H0 += h0
             H1 += h1
             H2 += h2

@@ -162,3 +162,54 @@ def test_dashpot_stable_step(device, pair):
 
     assert grow(solver.stable_dt()) < 1.0
     assert grow(1.05 * limit) > 1e3
+
+
+PRONY_7 = dict(prony_g=(0.06, 0.04, 0.06, 0.08, 0.11, 0.13, 0.12), prony_tau=(1e-2, 1e-1, 1, 10, 100, 1e3, 1e4))
+PRONY_3 = dict(prony_g=(0.2, 0.3, 0.1), prony_tau=(1e-4, 1e-3, 1e-2))
+
+
+def _prony_blocks(device, which, first=0):
+    """Unconnected 3×2×2 blocks (0.1 m cells, bottoms fixed) 1 m apart, the first at x = ``first``
+    [m]: ``which`` names the materials, "e" elastic, "p7"/"p3" with the 7- and 3-term Prony series
+    above."""
+    b = ModelBuilder()
+    for i, kind in enumerate(which, start=first):
+        prony = {"e": {}, "p7": PRONY_7, "p3": PRONY_3}[kind]
+        mat = b.add_material(Material(name=f"{kind}{i}", density=1800.0, youngs_modulus=2.3e7,
+                                      poisson=0.3, **prony))
+        b.add_block(f"b{i}", (1.0 * i, 0.0, 0.0), (0.3, 0.2, 0.2), (3, 2, 2), mat)
+    b.fix(b.add_node_set("bottom", where=lambda x, y, z: z < 1e-9))
+    return b.finalize(device)
+
+
+def test_prony_histories_of_mixed_materials_do_not_mix(device):
+    """Elements of Prony materials with different term counts and elastic elements share one
+    history array (slot j of the p-th Prony element at j·P + p, benchmarks/NOTES.md §9). Each
+    block of the mixed model must move exactly as the same block alone, over enough steps for the
+    shortest relaxation times (1e-4 s) to act: the blocks are unconnected and every element's
+    force is computed from its own nodes and slots, and gathered per node without atomics, so
+    the comparison is exact (no tolerance) on every device."""
+    mixed = _prony_blocks(device, ["p7", "e", "p3"])
+    assert mixed.prony_stride == 2 * 3 * 2 * 2
+    solver = ExplicitSolver(mixed)
+    dt = solver.stable_dt()
+    control = Control(gravity=(0.0, 0.0, -9.81))
+
+    def run(model):
+        s = ExplicitSolver(model)
+        a, b = model.state(), model.state()
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-2))
+        for _ in range(100):
+            s.step(a, b, control, dt)
+            s.step(b, a, control, dt)
+        return a.node_u.numpy()
+
+    u_mixed = run(mixed)
+    assert np.abs(u_mixed).max() > 0.0
+    x_mixed = mixed.mesh.nodes[:, 0]
+    for i, kind in enumerate(["p7", "e", "p3"]):
+        alone = _prony_blocks(device, [kind], first=i)
+        u_alone = run(alone)
+        sel = np.abs(x_mixed - 1.0 * i - 0.15) < 0.2
+        assert sel.sum() == alone.node_count
+        np.testing.assert_array_equal(u_mixed[sel], u_alone)

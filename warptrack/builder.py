@@ -311,15 +311,21 @@ class ModelBuilder:
             tau_all += list(m.prony_tau)
         counts = np.array(counts, dtype=np.int64)
         # per term: the stress history (1 slot) and the hourglass resultants' history (2 slots)
+        # Slot-major layout (benchmarks/NOTES.md §9): slot j of the p-th Prony element is entry
+        # j·P + p, P the number of Prony elements, so that neighbouring threads read neighbouring
+        # entries; hex_prony_offset holds p (−1: elastic)
         per_hex = 3 * counts[mat_of]
-        offset = np.where(per_hex > 0, np.cumsum(per_hex) - per_hex, -1)
+        is_prony = per_hex > 0
+        prony_elements = int(is_prony.sum())
+        offset = np.where(is_prony, np.cumsum(is_prony) - 1, -1)
 
         model = Model(device)
         d = model.device
         model.mesh = mesh
         model.materials = list(mats)
         model.hourglass = hourglass
-        model.prony_history_count = int(per_hex.sum())
+        model.prony_stride = prony_elements
+        model.prony_history_count = int(per_hex.max(initial=0)) * prony_elements
         model.geometry = geo
 
         def arr(a, dtype):

@@ -38,7 +38,8 @@ class Model:
     ``node_free`` 1/0 per DOF (N, vec3); ``node_f_const`` constant nodal force [N] (N, vec3);
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3).
     Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_class`` (M) the element's class;
-    ``hex_prony_offset`` first history slot (M, −1 if elastic). Elements of identical geometry and
+    ``hex_prony_offset`` the element's index p among the Prony elements (M, −1 if elastic): its
+    history slot j is entry j·``prony_stride`` + p of State.hex_prony (slot-major). Elements of identical geometry and
     material share a class (``class_count`` K): ``class_b`` mean gradients [1/m] (K, 8, vec3);
     ``class_gamma`` hourglass vectors (K, 8, vec4); ``class_volume`` [m³]; ``class_length`` [m];
     ``class_material`` (K); ``class_hourglass_stiffness`` k_hg [N/m], ``class_hourglass_damping``
@@ -59,6 +60,7 @@ class Model:
         self.mesh: Mesh | None = None
         self.materials: list[Material] = []
         self.prony_history_count = 0
+        self.prony_stride = 0
         self.extensions: dict = {}
 
     # counts -------------------------------------------------------------------------------

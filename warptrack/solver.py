@@ -83,7 +83,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
             model.class_hourglass_enhanced,
             model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
             model.material_prony_start, model.material_prony_count, model.material_relax,
-            model.prony_g, model.prony_tau,
+            model.prony_g, model.prony_tau, int(model.prony_stride),
             node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
             float(dt), float(increment_scale), int(hourglass_mode), float(bulk_linear),
             float(bulk_quadratic), int(dynamic),
