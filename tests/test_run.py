@@ -15,7 +15,7 @@ import warp as wp
 
 from warptrack.case import CaseError, load_case
 from warptrack.cli import main
-from warptrack.runner import Recorder, ProbeSet, load_checkpoint, run_loop
+from warptrack.runner import Recorder, ProbeSet, load_checkpoint, run_loop, save_checkpoint
 from warptrack.scenario import SUMMARY_KEYS
 
 SMALL = ["--set", "track.slabs=3", "--set", "run.duration_s=0.002", "--quiet"]
@@ -154,8 +154,6 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
     rec2 = Recorder(model, probes, 100)
     first = run_loop(solver, Control(), a, b, dt, 200, rec2, 10, tmp_path, 0.0, progress=False)
-    from warptrack.runner import save_checkpoint
-
     save_checkpoint(tmp_path / "checkpoint.npz", first["steps_done"], first["state"], rec2.to_numpy())
     step, saved, hist = load_checkpoint(tmp_path / "checkpoint.npz")
     c, d = model.state(), model.state()
@@ -165,6 +163,19 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     second = run_loop(solver, Control(), c, d, dt, 400, rec3, 10, tmp_path, 0.0, start_step=step, progress=False)
     np.testing.assert_array_equal(second["state"].node_u.numpy(), u_straight)
     np.testing.assert_array_equal(rec3.to_numpy(), rec.to_numpy())
+
+
+def test_checkpoint_of_another_layout_is_refused(tmp_path):
+    """A checkpoint written before the slot-major Prony layout (no format field) is refused with a
+    message naming the file and the way out, instead of being read into the wrong slots."""
+    model, _ = _small_model()
+    save_checkpoint(tmp_path / "checkpoint.npz", 5, model.state(), np.zeros((0, 3)))
+    with np.load(tmp_path / "checkpoint.npz") as f:
+        old = {k: f[k] for k in f.files if k != "format"}
+    np.savez(tmp_path / "old.npz", **old)
+    assert load_checkpoint(tmp_path / "checkpoint.npz")[0] == 5
+    with pytest.raises(ValueError, match=r"old.npz: checkpoint format 1.*rerun without --resume"):
+        load_checkpoint(tmp_path / "old.npz")
 
 
 @pytest.mark.parametrize("record_every", [10, 7])

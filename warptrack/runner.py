@@ -143,8 +143,14 @@ def node_set_of(model, node: int) -> str:
     return ", ".join(names) or "all"
 
 
+#: Checkpoint layout: 2 since the Prony histories became slot-major (benchmarks/NOTES.md §9); a
+#: checkpoint of another layout is refused, not misread.
+CHECKPOINT_FORMAT = 2
+
+
 def save_checkpoint(path: Path, step: int, state, history: np.ndarray) -> None:
     data = {f"state/{k}": v for k, v in state.to_numpy().items()}
+    data["format"] = np.array(CHECKPOINT_FORMAT)
     data["step"] = np.array(step)
     data["history"] = history
     tmp = path.with_suffix(".tmp.npz")
@@ -154,6 +160,10 @@ def save_checkpoint(path: Path, step: int, state, history: np.ndarray) -> None:
 
 def load_checkpoint(path: Path):
     with np.load(path) as f:
+        fmt = int(f["format"]) if "format" in f.files else 1
+        if fmt != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: checkpoint format {fmt}, this warptrack reads format "
+                             f"{CHECKPOINT_FORMAT} only (its Prony history layout differs): rerun without --resume")
         state = {k[len("state/"):]: f[k] for k in f.files if k.startswith("state/")}
         return int(f["step"]), state, f["history"]
 
