@@ -119,7 +119,7 @@ def eval_hex8_force(
     node_f: wp.array(dtype=wp.vec3),
 ):
     """Internal force of one hexahedron [N]: written per element corner to ``hex_force_out``
-    (M, 8) when that array is not empty (the integrator gathers it per node: deterministic, no
+    (8, M: corner-major, so that neighbouring threads write neighbouring entries) when that array is not empty (the integrator gathers it per node: deterministic, no
     atomics), otherwise subtracted atomically from ``node_f``.
 
     ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo) or empty.
@@ -319,7 +319,7 @@ def eval_hex8_force(
         g = class_gamma[c, a]
         f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
         if gather:
-            hex_force_out[e, a] = -f  # summed per node by the integrator (no atomics)
+            hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
         else:
             wp.atomic_sub(node_f, hex_nodes[e, a], f)
 

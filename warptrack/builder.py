@@ -343,7 +343,10 @@ class ModelBuilder:
         start = np.zeros(mesh.node_count + 1, dtype=np.int64)
         np.add.at(start, corner_node + 1, 1)
         model.node_hex_start = arr(np.cumsum(start).astype(np.int32), wp.int32)
-        model.node_hex_slot = arr(order.astype(np.int32), wp.int32)
+        # the corner forces are stored corner-major, (8, M): corner a of element e at a·M + e, so
+        # that a warp's threads write neighbouring entries (benchmarks/NOTES.md §9)
+        slot = (order % 8) * mesh.hexes.shape[0] + order // 8
+        model.node_hex_slot = arr(slot.astype(np.int32), wp.int32)
         gamma_t = np.transpose(geo.gamma, (0, 2, 1))
         model.class_count = len(first)
         model.hex_class = arr(hex_class.astype(np.int32), wp.int32)

@@ -62,7 +62,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None):
-    """Internal forces of all hexahedra: per corner into ``hex_force`` (M, 8) if given (gathered
+    """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
@@ -279,7 +279,7 @@ class ExplicitSolver:
         # scratch, allocated once
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
-        self.hex_force = wp.zeros((model.hex_count, 8), dtype=wp.vec3, device=d)
+        self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
         _empty(model, (0, 8), wp.vec3)
         _empty(model, 0, float)
