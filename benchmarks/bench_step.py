@@ -80,6 +80,8 @@ def main(argv=None):
     p.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     p.add_argument("--materials", nargs="+", default=["elastic", "prony"])
     p.add_argument("--hourglass", default="stiffness")
+    p.add_argument("--block-dims", type=int, nargs="+", default=[256],
+                   help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -89,56 +91,57 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material in args.materials:
-        for size in args.sizes:
-            t0 = time.perf_counter()
-            model = build(size, material, device)
-            t_build = time.perf_counter() - t0
-            solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass))
-            a, b = model.state(track_energy=False), model.state(track_energy=False)
-            a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
-            dt = solver.stable_dt()
-            control = Control(gravity=(0.0, 0.0, -9.81))
-            t0 = time.perf_counter()
-            solver.step(a, b, control, dt)  # first launch: module load/compile
-            wp.synchronize_device(device)
-            t_compile = time.perf_counter() - t0
+    for material, size, block_dim in [(m, s, b) for m in args.materials for s in args.sizes
+                                      for b in args.block_dims]:
+        t0 = time.perf_counter()
+        model = build(size, material, device)
+        t_build = time.perf_counter() - t0
+        solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim))
+        a, b = model.state(track_energy=False), model.state(track_energy=False)
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
+        dt = solver.stable_dt()
+        control = Control(gravity=(0.0, 0.0, -9.81))
+        t0 = time.perf_counter()
+        solver.step(a, b, control, dt)  # first launch: module load/compile
+        wp.synchronize_device(device)
+        t_compile = time.perf_counter() - t0
 
-            def pair():
-                solver.step(a, b, control, dt)
-                solver.step(b, a, control, dt)
+        def pair():
+            solver.step(a, b, control, dt)
+            solver.step(b, a, control, dt)
 
-            steps = args.steps or (200 if device.is_cuda else max(4, int(2e7 / model.hex_count)))
-            timing = time_steps(pair, device, steps)
+        steps = args.steps or (200 if device.is_cuda else max(4, int(2e7 / model.hex_count)))
+        timing = time_steps(pair, device, steps)
 
-            def element_pair():
-                solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force)
-                solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
+        def element_pair():
+            solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force)
+            solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
 
-            kernel = time_steps(element_pair, device, steps)
-            ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
-            row = {
-                "material": material, "hourglass": args.hourglass, "elements": model.hex_count,
-                "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
-                **timing, "element_updates_per_s": ups,
-                "finite": bool(np.isfinite(a.node_u.numpy()).all()),
-            }
-            nbytes = element_bytes(model)
-            sbytes = step_bytes(model)
-            row["element_kernel_ms"] = kernel["ms_per_step"]
-            row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
-            row["element_bytes"] = nbytes
-            row["step_bytes"] = sbytes
-            row["element_bandwidth_B_per_s"] = nbytes / (kernel["ms_per_step"] * 1e-3)
-            row["step_bandwidth_B_per_s"] = sbytes / (timing["ms_per_step"] * 1e-3)
-            if bw:
-                row["copy_bandwidth_B_per_s"] = bw
-                row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
-                row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
-            rows.append(row)
-            print(f"{material:8} {model.hex_count:>9} elements  step {1e3 * timing['ms_per_step']:.1f} us  "
-                  f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
-                  f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
+        kernel = time_steps(element_pair, device, steps)
+        ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
+        row = {
+            "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
+            "elements": model.hex_count,
+            "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
+            **timing, "element_updates_per_s": ups,
+            "finite": bool(np.isfinite(a.node_u.numpy()).all()),
+        }
+        nbytes = element_bytes(model)
+        sbytes = step_bytes(model)
+        row["element_kernel_ms"] = kernel["ms_per_step"]
+        row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
+        row["element_bytes"] = nbytes
+        row["step_bytes"] = sbytes
+        row["element_bandwidth_B_per_s"] = nbytes / (kernel["ms_per_step"] * 1e-3)
+        row["step_bandwidth_B_per_s"] = sbytes / (timing["ms_per_step"] * 1e-3)
+        if bw:
+            row["copy_bandwidth_B_per_s"] = bw
+            row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
+            row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
+        rows.append(row)
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d}  step {1e3 * timing['ms_per_step']:.1f} us  "
+              f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
+              f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"
     write_json(out, {"benchmark": "bench_step", **env, "results": rows})
 

@@ -10,6 +10,8 @@
 #   tests   the CUDA test subset
 #   fine    the fine preset (half model) for mesh convergence
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
+#   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
+#   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -43,6 +45,12 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              tests/test_core.py tests/test_static.py tests/test_precision.py tests/test_hourglass.py \
              tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py tests/test_run.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
     studies) STUDY_BUDGET_S=$(( $(left) - 10 - ${RESERVE_S:-0} )) bash benchmarks/gpu_studies.sh ;;
+    blocks) timeout "$(cap 200)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
+             --materials elastic prony --block-dims 64 128 256 --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;
+    profile) for w in half full; do
+           timeout "$(cap 120)" python3 benchmarks/profile_paper.py --device cuda:0 --width $w \
+             --out $OUT/profile_paper_${w}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
+         done ;;
     ncu) for m in elastic prony; do
            timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \
              --set full python3 benchmarks/profile_kernels.py --device cuda:0 --size 1000000 --material $m \

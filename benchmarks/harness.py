@@ -12,7 +12,13 @@ import warp as wp
 
 
 def git_commit() -> str:
-    """Short commit of the repository the benchmarks live in ("" outside a checkout)."""
+    """Short commit of the code the benchmarks run: a ``COMMIT`` file at the tree's root (written
+    with the tree when it is exported without its git metadata, as for the device machine, whose
+    copy of the git metadata can be older than the files), else the checkout's HEAD ("" outside
+    a checkout)."""
+    stamp = Path(__file__).parent.parent / "COMMIT"
+    if stamp.is_file():
+        return stamp.read_text().strip()
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                               cwd=Path(__file__).parent).stdout.strip()

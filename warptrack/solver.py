@@ -38,12 +38,15 @@ class SolverConfig:
         bulk_linear: linear bulk-viscosity coefficient b1 [-] (ABAQUS default 0.06).
         bulk_quadratic: quadratic bulk-viscosity coefficient b2 [-] (ABAQUS default 1.2).
         safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
+        element_block_dim: CUDA threads per block of the element-force kernel, a multiple of 32 in
+            [32, 1024] (a speed setting: results do not depend on it; benchmarks/NOTES.md §9).
     """
 
     hourglass: str = "stiffness"
     bulk_linear: float = 0.06
     bulk_quadratic: float = 1.2
     safety_factor: float = 0.9
+    element_block_dim: int = 256
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -54,6 +57,9 @@ class SolverConfig:
             raise ValueError(f"bulk_quadratic = {self.bulk_quadratic} is outside [0, 5]")
         if not (0.0 < self.safety_factor <= 1.0):
             raise ValueError(f"safety_factor = {self.safety_factor} is outside (0, 1]")
+        b = self.element_block_dim
+        if not (isinstance(b, int) and 32 <= b <= 1024 and b % 32 == 0):
+            raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -61,7 +67,7 @@ class SolverConfig:
 def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
-                     bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None):
+                     bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None, block_dim: int = 256):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
@@ -90,6 +96,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
         ],
         outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
         device=model.device,
+        block_dim=block_dim,
     )
 
 
@@ -347,6 +354,7 @@ class ExplicitSolver:
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
+            block_dim=cfg.element_block_dim,
         )
 
     # -- one explicit step -------------------------------------------------------------------
