@@ -72,261 +72,301 @@ def prony_factor(x: float) -> float:
     return (1.0 - wp.exp(-x)) / x
 
 
-@wp.kernel
-def eval_hex8_force(
-    # Model:
-    hex_nodes: wp.array2d(dtype=wp.int32),
-    hex_class: wp.array(dtype=wp.int32),
-    hex_prony_offset: wp.array(dtype=wp.int32),
-    class_b: wp.array2d(dtype=wp.vec3),
-    class_gamma: wp.array2d(dtype=wp.vec4),
-    class_volume: wp.array(dtype=float),
-    class_length: wp.array(dtype=float),
-    class_material: wp.array(dtype=wp.int32),
-    class_hourglass: wp.array(dtype=float),
-    class_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
-    material_lambda: wp.array(dtype=float),
-    material_mu: wp.array(dtype=float),
-    material_density: wp.array(dtype=float),
-    material_wave_speed: wp.array(dtype=float),
-    material_prony_start: wp.array(dtype=wp.int32),
-    material_prony_count: wp.array(dtype=wp.int32),
-    material_relax: wp.array(dtype=wp.int32),
-    prony_g: wp.array(dtype=float),
-    prony_tau: wp.array(dtype=float),
-    prony_stride: int,
-    # State in:
-    node_u: wp.array(dtype=wp.vec3),
-    node_u_lo: wp.array(dtype=wp.vec3),
-    node_v: wp.array(dtype=wp.vec3),
-    hex_prony_in: wp.array(dtype=vec6),
-    hex_dissipation_in: wp.array(dtype=wp.vec3d),
-    hex_bulk_pressure_in: wp.array(dtype=float),
-    # Control / step scalars:
-    dt: float,
-    increment_scale: float,
-    hourglass_mode: int,
-    bulk_linear: float,
-    bulk_quadratic: float,
-    dynamic: int,
-    # State out:
-    hex_prony_out: wp.array(dtype=vec6),
-    hex_energy_out: wp.array(dtype=wp.vec2),
-    hex_dissipation_out: wp.array(dtype=wp.vec3d),
-    hex_bulk_pressure_out: wp.array(dtype=float),
-    hex_stress_out: wp.array(dtype=vec6),
-    hex_force_out: wp.array2d(dtype=wp.vec3),
-    node_f: wp.array(dtype=wp.vec3),
-):
-    """Internal force of one hexahedron [N]: written per element corner to ``hex_force_out``
-    (8, M: corner-major, so that neighbouring threads write neighbouring entries) when that array is not empty (the integrator gathers it per node: deterministic, no
-    atomics), otherwise subtracted atomically from ``node_f``.
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool):
+    """The element-force kernel specialised at compile time (``wp.static``) for one element group
+    and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
+    HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
+    accounted). A variant carries only the arithmetic and the live values its case needs, so it
+    uses fewer registers (more threads in flight) than one kernel with every branch
+    (benchmarks/NOTES.md §9). Variants are made on first use and cached; each is its own Warp
+    module (compiled once, then loaded from the kernel cache)."""
+    key = (bool(prony), int(hourglass), bool(energy))
+    kernel = _VARIANTS.get(key)
+    if kernel is None:
+        kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
+    return kernel
 
-    ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo) or empty.
-    ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
-    ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
-    displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
-    ``dt`` [s] is the time increment of the Prony recursion. Energies (if the arrays are not empty):
-    ``hex_energy_out`` = (stored strain energy, stored hourglass energy) [J];
-    ``hex_bulk_pressure`` = the bulk-viscosity pressure of the step [Pa] (its work is counted half
-    in this step and half in the next, on v_n);
-    ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
-    """
-    e = wp.tid()
-    c = hex_class[e]  # elements of identical geometry and material share one class
-    mat = class_material[c]
-    lam = material_lambda[mat]
-    mu = material_mu[mat]
-    vol = class_volume[c]
 
-    grad_u = wp.mat33(0.0)
-    grad_v = wp.mat33(0.0)
-    q0 = wp.vec3(0.0)
-    q1 = wp.vec3(0.0)
-    q2 = wp.vec3(0.0)
-    q3 = wp.vec3(0.0)
-    qd0 = wp.vec3(0.0)
-    qd1 = wp.vec3(0.0)
-    qd2 = wp.vec3(0.0)
-    qd3 = wp.vec3(0.0)
-    # displacements relative to corner 0 (Σ b_a = Σ γ_a = 0: a rigid translation drops out):
-    # the float32 difference of nearby values is exact, and with the integrator's remainders it
-    # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
-    # Σ u_a ⊗ b_a of the absolute values would round the translation into stress noise
-    n0 = hex_nodes[e, 0]
-    u_0 = node_u[n0]
-    with_lo = node_u_lo.shape[0] > 0
-    lo_0 = wp.vec3(0.0)
-    if with_lo:
-        lo_0 = node_u_lo[n0]
-    for a in range(8):
-        n = hex_nodes[e, a]
-        u = node_u[n] - u_0
+_VARIANTS = {}
+
+
+def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
+    RATES = PRONY or HOURGLASS == 1  # the full strain rate and the hourglass rates are needed
+    RELAX_HG = PRONY and (HOURGLASS == 0 or HOURGLASS == 2)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def eval_hex8_force(
+        hex_ids: wp.array(dtype=wp.int32),
+        # Model:
+        hex_nodes: wp.array2d(dtype=wp.int32),
+        hex_class: wp.array(dtype=wp.int32),
+        hex_prony_offset: wp.array(dtype=wp.int32),
+        class_b: wp.array2d(dtype=wp.vec3),
+        class_gamma: wp.array2d(dtype=wp.vec4),
+        class_volume: wp.array(dtype=float),
+        class_length: wp.array(dtype=float),
+        class_material: wp.array(dtype=wp.int32),
+        class_hourglass: wp.array(dtype=float),
+        class_hourglass_enhanced: wp.array2d(dtype=wp.mat33),
+        material_lambda: wp.array(dtype=float),
+        material_mu: wp.array(dtype=float),
+        material_density: wp.array(dtype=float),
+        material_wave_speed: wp.array(dtype=float),
+        material_prony_start: wp.array(dtype=wp.int32),
+        material_prony_count: wp.array(dtype=wp.int32),
+        material_relax: wp.array(dtype=wp.int32),
+        prony_g: wp.array(dtype=float),
+        prony_tau: wp.array(dtype=float),
+        prony_stride: int,
+        # State in:
+        node_u: wp.array(dtype=wp.vec3),
+        node_u_lo: wp.array(dtype=wp.vec3),
+        node_v: wp.array(dtype=wp.vec3),
+        hex_prony_in: wp.array(dtype=vec6),
+        hex_dissipation_in: wp.array(dtype=wp.vec3d),
+        hex_bulk_pressure_in: wp.array(dtype=float),
+        # Control / step scalars:
+        dt: float,
+        increment_scale: float,
+        bulk_linear: float,
+        bulk_quadratic: float,
+        dynamic: int,
+        # State out:
+        hex_prony_out: wp.array(dtype=vec6),
+        hex_energy_out: wp.array(dtype=wp.vec2),
+        hex_dissipation_out: wp.array(dtype=wp.vec3d),
+        hex_bulk_pressure_out: wp.array(dtype=float),
+        hex_stress_out: wp.array(dtype=vec6),
+        hex_force_out: wp.array2d(dtype=wp.vec3),
+        node_f: wp.array(dtype=wp.vec3),
+    ):
+        """Internal force of hexahedron ``hex_ids[tid]`` [N]: written per element corner to
+        ``hex_force_out`` (8, M: corner-major, so that neighbouring threads write neighbouring
+        entries) when that array is not empty (the integrator gathers it per node: deterministic,
+        no atomics), otherwise subtracted atomically from ``node_f``.
+
+        ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo) or empty.
+        ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
+        ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
+        displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
+        ``dt`` [s] is the time increment of the Prony recursion. With ENERGY:
+        ``hex_energy_out`` = (stored strain energy, stored hourglass energy) [J];
+        ``hex_bulk_pressure`` = the bulk-viscosity pressure of the step [Pa] (its work is counted
+        half in this step and half in the next, on v_n; not kept if the array is empty);
+        ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
+        """
+        e = hex_ids[wp.tid()]
+        c = hex_class[e]  # elements of identical geometry and material share one class
+        mat = class_material[c]
+        lam = material_lambda[mat]
+        mu = material_mu[mat]
+        vol = class_volume[c]
+
+        grad_u = wp.mat33(0.0)
+        grad_v = wp.mat33(0.0)
+        div_v = wp.vec3(0.0)  # the diagonal of grad_v, when the rest is not needed
+        q0 = wp.vec3(0.0)
+        q1 = wp.vec3(0.0)
+        q2 = wp.vec3(0.0)
+        q3 = wp.vec3(0.0)
+        qd0 = wp.vec3(0.0)
+        qd1 = wp.vec3(0.0)
+        qd2 = wp.vec3(0.0)
+        qd3 = wp.vec3(0.0)
+        # displacements relative to corner 0 (Σ b_a = Σ γ_a = 0: a rigid translation drops out):
+        # the float32 difference of nearby values is exact, and with the integrator's remainders it
+        # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
+        # Σ u_a ⊗ b_a of the absolute values would round the translation into stress noise
+        n0 = hex_nodes[e, 0]
+        u_0 = node_u[n0]
+        with_lo = node_u_lo.shape[0] > 0
+        lo_0 = wp.vec3(0.0)
         if with_lo:
-            u += node_u_lo[n] - lo_0
-        v = node_v[n]
-        b = class_b[c, a]
-        g = class_gamma[c, a]
-        grad_u += wp.outer(u, b)
-        grad_v += wp.outer(v, b)
-        q0 += g[0] * u
-        q1 += g[1] * u
-        q2 += g[2] * u
-        q3 += g[3] * u
-        qd0 += g[0] * v
-        qd1 += g[1] * v
-        qd2 += g[2] * v
-        qd3 += g[3] * v
+            lo_0 = node_u_lo[n0]
+        for a in range(8):
+            n = hex_nodes[e, a]
+            u = node_u[n] - u_0
+            if with_lo:
+                u += node_u_lo[n] - lo_0
+            v = node_v[n]
+            b = class_b[c, a]
+            g = class_gamma[c, a]
+            grad_u += wp.outer(u, b)
+            if wp.static(PRONY):
+                grad_v += wp.outer(v, b)
+            else:
+                div_v += wp.cw_mul(v, b)
+            q0 += g[0] * u
+            q1 += g[1] * u
+            q2 += g[2] * u
+            q3 += g[3] * u
+            if wp.static(RATES):
+                qd0 += g[0] * v
+                qd1 += g[1] * v
+                qd2 += g[2] * v
+                qd3 += g[3] * v
 
-    eps = 0.5 * (grad_u + wp.transpose(grad_u))
-    rate = 0.5 * (grad_v + wp.transpose(grad_v))  # strain rate [1/s] (or increment, static)
-    sigma0 = isotropic_stress(eps, lam, mu)
-    energy_strain = float(0.0)
-    diss_prony = float(0.0)
+        eps = 0.5 * (grad_u + wp.transpose(grad_u))
+        evol = div_v[0] + div_v[1] + div_v[2]  # volumetric strain rate [1/s] (or increment, static)
+        sigma0 = isotropic_stress(eps, lam, mu)
+        energy_strain = float(0.0)
+        diss_prony = float(0.0)
+        sigma = sigma0
+        count = int(0)
+        if wp.static(PRONY):
+            evol = wp.trace(grad_v)
+            rate = 0.5 * (grad_v + wp.transpose(grad_v))  # strain rate [1/s] (or increment, static)
+            count = material_prony_count[mat]
+            start = material_prony_start[mat]
+            relax = material_relax[mat]
+            bulk = lam + 2.0 * mu / 3.0
+            dsig0 = isotropic_stress(rate * increment_scale, lam, mu)
+            if relax == RELAX_DEVIATORIC:
+                dsig0 = deviator(dsig0)
+            gsum = float(0.0)
+            hsum = wp.mat33(0.0)
+            p = hex_prony_offset[e]
+            for i in range(count):
+                gi = prony_g[start + i]
+                x = dt / prony_tau[start + i]
+                slot = i * prony_stride + p
+                h = wp.exp(-x) * vec6_to_sym(hex_prony_in[slot]) + gi * prony_factor(x) * dsig0
+                hex_prony_out[slot] = sym_to_vec6(h)
+                hsum += h
+                gsum += gi
+                if wp.static(ENERGY):
+                    if gi > 0.0:
+                        w = compliance_energy(h, gi * mu, gi * bulk)
+                        energy_strain += 0.5 * w * vol
+                        diss_prony += w * vol * dt / prony_tau[start + i]
+            if relax == RELAX_DEVIATORIC:
+                sigma = (sigma0 - deviator(sigma0)) + (1.0 - gsum) * deviator(sigma0) + hsum
+                if wp.static(ENERGY):
+                    energy_strain += 0.5 * wp.ddot(sigma0 - deviator(sigma0), eps) * vol
+                    energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(deviator(sigma0), eps) * vol
+            else:
+                sigma = (1.0 - gsum) * sigma0 + hsum
+                if wp.static(ENERGY):
+                    energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(sigma0, eps) * vol
+        elif wp.static(ENERGY):
+            energy_strain = 0.5 * wp.ddot(sigma0, eps) * vol
 
-    count = material_prony_count[mat]
-    sigma = sigma0
-    if count > 0:
-        start = material_prony_start[mat]
-        relax = material_relax[mat]
-        bulk = lam + 2.0 * mu / 3.0
-        dsig0 = isotropic_stress(rate * increment_scale, lam, mu)
-        if relax == RELAX_DEVIATORIC:
-            dsig0 = deviator(dsig0)
-        gsum = float(0.0)
-        hsum = wp.mat33(0.0)
-        p = hex_prony_offset[e]
-        for i in range(count):
-            gi = prony_g[start + i]
-            x = dt / prony_tau[start + i]
-            slot = i * prony_stride + p
-            h = wp.exp(-x) * vec6_to_sym(hex_prony_in[slot]) + gi * prony_factor(x) * dsig0
-            hex_prony_out[slot] = sym_to_vec6(h)
-            hsum += h
-            gsum += gi
-            if gi > 0.0:
-                w = compliance_energy(h, gi * mu, gi * bulk)
-                energy_strain += 0.5 * w * vol
-                diss_prony += w * vol * dt / prony_tau[start + i]
-        if relax == RELAX_DEVIATORIC:
-            sigma = (sigma0 - deviator(sigma0)) + (1.0 - gsum) * deviator(sigma0) + hsum
-            energy_strain += 0.5 * wp.ddot(sigma0 - deviator(sigma0), eps) * vol
-            energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(deviator(sigma0), eps) * vol
-        else:
-            sigma = (1.0 - gsum) * sigma0 + hsum
-            energy_strain += 0.5 * (1.0 - gsum) * wp.ddot(sigma0, eps) * vol
-    else:
-        energy_strain = 0.5 * wp.ddot(sigma0, eps) * vol
+        # bulk viscosity (ABAQUS/Explicit form): linear always, quadratic only in compression
+        diss_bulk = float(0.0)
+        if dynamic != 0:
+            rho = material_density[mat]
+            cd = material_wave_speed[mat]
+            le = class_length[c]
+            pbv = bulk_linear * rho * cd * le * evol
+            if evol < 0.0:
+                pbv -= rho * (bulk_quadratic * le * evol) * (bulk_quadratic * le * evol)
+            sigma += pbv * wp.identity(n=3, dtype=float)
+            # the work of step n's viscous force is counted on v_n = (v_{n-1/2} + v_{n+1/2})/2, as
+            # the integrator counts work: half now (on v_{n-1/2}), half at the next step (the
+            # pressure is kept). A one-sided count p(v_{n-1/2})·v_{n-1/2} books energy that a mode
+            # near the highest frequency (v flipping sign each step) never gives up.
+            if wp.static(ENERGY):
+                if hex_bulk_pressure_out.shape[0] > 0:
+                    diss_bulk = 0.5 * (pbv + hex_bulk_pressure_in[e]) * evol * vol * dt
+                    hex_bulk_pressure_out[e] = pbv
 
-    # bulk viscosity (ABAQUS/Explicit form): linear always, quadratic only in compression
-    diss_bulk = float(0.0)
-    if dynamic != 0:
-        rho = material_density[mat]
-        cd = material_wave_speed[mat]
-        le = class_length[c]
-        evol = wp.trace(rate)
-        pbv = bulk_linear * rho * cd * le * evol
-        if evol < 0.0:
-            pbv -= rho * (bulk_quadratic * le * evol) * (bulk_quadratic * le * evol)
-        sigma += pbv * wp.identity(n=3, dtype=float)
-        # the work of step n's viscous force is counted on v_n = (v_{n-1/2} + v_{n+1/2})/2, as the
-        # integrator counts work: half now (on v_{n-1/2}), half at the next step (the pressure is
-        # kept). A one-sided count p(v_{n-1/2})·v_{n-1/2} books energy that a mode near the
-        # highest frequency (v flipping sign each step) never gives up.
-        if hex_bulk_pressure_out.shape[0] > 0:
-            diss_bulk = 0.5 * (pbv + hex_bulk_pressure_in[e]) * evol * vol * dt
-            hex_bulk_pressure_out[e] = pbv
+        # hourglass resultants
+        Q0 = wp.vec3(0.0)
+        Q1 = wp.vec3(0.0)
+        Q2 = wp.vec3(0.0)
+        Q3 = wp.vec3(0.0)
+        energy_hg = float(0.0)
+        diss_hg = float(0.0)
+        khg = class_hourglass[c]
+        if wp.static(HOURGLASS == 0):  # stiffness
+            Q0 = khg * q0
+            Q1 = khg * q1
+            Q2 = khg * q2
+            Q3 = khg * q3
+            if wp.static(ENERGY):
+                energy_hg = 0.5 * khg * (wp.dot(q0, q0) + wp.dot(q1, q1) + wp.dot(q2, q2) + wp.dot(q3, q3))
+        if wp.static(HOURGLASS == 1):  # viscous
+            if dynamic != 0:
+                Q0 = khg * qd0
+                Q1 = khg * qd1
+                Q2 = khg * qd2
+                Q3 = khg * qd3
+                if wp.static(ENERGY):
+                    diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
+        if wp.static(HOURGLASS == 2):  # enhanced
+            # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
+            Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
 
-    # hourglass resultants
-    Q0 = wp.vec3(0.0)
-    Q1 = wp.vec3(0.0)
-    Q2 = wp.vec3(0.0)
-    Q3 = wp.vec3(0.0)
-    energy_hg = float(0.0)
-    diss_hg = float(0.0)
-    khg = class_hourglass[c]
-    if hourglass_mode == HOURGLASS_STIFFNESS:
-        Q0 = khg * q0
-        Q1 = khg * q1
-        Q2 = khg * q2
-        Q3 = khg * q3
-        energy_hg = 0.5 * khg * (wp.dot(q0, q0) + wp.dot(q1, q1) + wp.dot(q2, q2) + wp.dot(q3, q3))
-    elif hourglass_mode == HOURGLASS_VISCOUS and dynamic != 0:
-        Q0 = khg * qd0
-        Q1 = khg * qd1
-        Q2 = khg * qd2
-        Q3 = khg * qd3
-        diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
-    elif hourglass_mode == HOURGLASS_ENHANCED:
-        # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
-        Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
+        # a Prony material relaxes its hourglass resultants like its stress: the same recursion on
+        # the increments dQ = K dq, kept in the element's history slots after its stress terms
+        if wp.static(RELAX_HG):
+            start = material_prony_start[mat]
+            p = hex_prony_offset[e]
+            dQ0 = khg * (increment_scale * qd0)
+            dQ1 = khg * (increment_scale * qd1)
+            dQ2 = khg * (increment_scale * qd2)
+            dQ3 = khg * (increment_scale * qd3)
+            k_arm = khg  # arm stiffness for the energy account (exact for the stiffness form)
+            if wp.static(HOURGLASS == 2):
+                dQ0, dQ1, dQ2, dQ3, unused = enhanced_resultants(
+                    class_hourglass_enhanced, c, increment_scale * qd0, increment_scale * qd1,
+                    increment_scale * qd2, increment_scale * qd3)
+                k_arm = enhanced_mean_diagonal(class_hourglass_enhanced, c)
+            gsum_hg = float(0.0)
+            H0 = wp.vec3(0.0)
+            H1 = wp.vec3(0.0)
+            H2 = wp.vec3(0.0)
+            H3 = wp.vec3(0.0)
+            arm_energy = float(0.0)
+            arm_diss = float(0.0)
+            for i in range(count):
+                gi = prony_g[start + i]
+                x = dt / prony_tau[start + i]
+                decay = wp.exp(-x)
+                fac = gi * prony_factor(x)
+                slot_a = (count + 2 * i) * prony_stride + p
+                slot_b = slot_a + prony_stride
+                ha = hex_prony_in[slot_a]
+                hb = hex_prony_in[slot_b]
+                h0 = decay * wp.vec3(ha[0], ha[1], ha[2]) + fac * dQ0
+                h1 = decay * wp.vec3(ha[3], ha[4], ha[5]) + fac * dQ1
+                h2 = decay * wp.vec3(hb[0], hb[1], hb[2]) + fac * dQ2
+                h3 = decay * wp.vec3(hb[3], hb[4], hb[5]) + fac * dQ3
+                hex_prony_out[slot_a] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
+                hex_prony_out[slot_b] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
+                H0 += h0
+                H1 += h1
+                H2 += h2
+                H3 += h3
+                gsum_hg += gi
+                if wp.static(ENERGY):
+                    if gi > 0.0:
+                        w = (wp.dot(h0, h0) + wp.dot(h1, h1) + wp.dot(h2, h2) + wp.dot(h3, h3)) / (gi * k_arm)
+                        arm_energy += 0.5 * w
+                        arm_diss += w * dt / prony_tau[start + i]
+            Q0 = (1.0 - gsum_hg) * Q0 + H0
+            Q1 = (1.0 - gsum_hg) * Q1 + H1
+            Q2 = (1.0 - gsum_hg) * Q2 + H2
+            Q3 = (1.0 - gsum_hg) * Q3 + H3
+            if wp.static(ENERGY):
+                energy_hg = (1.0 - gsum_hg) * energy_hg + arm_energy
+                diss_hg += arm_diss
 
-    # a Prony material relaxes its hourglass resultants like its stress: the same recursion on
-    # the increments dQ = K dq, kept in the element's history slots after its stress terms
-    if count > 0 and (hourglass_mode == HOURGLASS_STIFFNESS or hourglass_mode == HOURGLASS_ENHANCED):
-        start = material_prony_start[mat]
-        p = hex_prony_offset[e]
-        dQ0 = khg * (increment_scale * qd0)
-        dQ1 = khg * (increment_scale * qd1)
-        dQ2 = khg * (increment_scale * qd2)
-        dQ3 = khg * (increment_scale * qd3)
-        k_arm = khg  # arm stiffness for the energy account (exact for the stiffness form)
-        if hourglass_mode == HOURGLASS_ENHANCED:
-            dQ0, dQ1, dQ2, dQ3, unused = enhanced_resultants(
-                class_hourglass_enhanced, c, increment_scale * qd0, increment_scale * qd1,
-                increment_scale * qd2, increment_scale * qd3)
-            k_arm = enhanced_mean_diagonal(class_hourglass_enhanced, c)
-        gsum_hg = float(0.0)
-        H0 = wp.vec3(0.0)
-        H1 = wp.vec3(0.0)
-        H2 = wp.vec3(0.0)
-        H3 = wp.vec3(0.0)
-        arm_energy = float(0.0)
-        arm_diss = float(0.0)
-        for i in range(count):
-            gi = prony_g[start + i]
-            x = dt / prony_tau[start + i]
-            decay = wp.exp(-x)
-            fac = gi * prony_factor(x)
-            slot_a = (count + 2 * i) * prony_stride + p
-            slot_b = slot_a + prony_stride
-            ha = hex_prony_in[slot_a]
-            hb = hex_prony_in[slot_b]
-            h0 = decay * wp.vec3(ha[0], ha[1], ha[2]) + fac * dQ0
-            h1 = decay * wp.vec3(ha[3], ha[4], ha[5]) + fac * dQ1
-            h2 = decay * wp.vec3(hb[0], hb[1], hb[2]) + fac * dQ2
-            h3 = decay * wp.vec3(hb[3], hb[4], hb[5]) + fac * dQ3
-            hex_prony_out[slot_a] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
-            hex_prony_out[slot_b] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
-            H0 += h0
-            H1 += h1
-            H2 += h2
-            H3 += h3
-            gsum_hg += gi
-            if gi > 0.0:
-                w = (wp.dot(h0, h0) + wp.dot(h1, h1) + wp.dot(h2, h2) + wp.dot(h3, h3)) / (gi * k_arm)
-                arm_energy += 0.5 * w
-                arm_diss += w * dt / prony_tau[start + i]
-        Q0 = (1.0 - gsum_hg) * Q0 + H0
-        Q1 = (1.0 - gsum_hg) * Q1 + H1
-        Q2 = (1.0 - gsum_hg) * Q2 + H2
-        Q3 = (1.0 - gsum_hg) * Q3 + H3
-        energy_hg = (1.0 - gsum_hg) * energy_hg + arm_energy
-        diss_hg += arm_diss
+        gather = hex_force_out.shape[0] > 0
+        for a in range(8):
+            g = class_gamma[c, a]
+            f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
+            if gather:
+                hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
+            else:
+                wp.atomic_sub(node_f, hex_nodes[e, a], f)
 
-    gather = hex_force_out.shape[0] > 0
-    for a in range(8):
-        g = class_gamma[c, a]
-        f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
-        if gather:
-            hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
-        else:
-            wp.atomic_sub(node_f, hex_nodes[e, a], f)
+        if wp.static(ENERGY):
+            hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)
+            hex_dissipation_out[e] = hex_dissipation_in[e] + wp.vec3d(
+                wp.float64(diss_bulk), wp.float64(diss_prony), wp.float64(diss_hg)
+            )
+        if hex_stress_out.shape[0] > 0:
+            hex_stress_out[e] = sym_to_vec6(sigma)
 
-    if hex_energy_out.shape[0] > 0:
-        hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)
-        hex_dissipation_out[e] = hex_dissipation_in[e] + wp.vec3d(
-            wp.float64(diss_bulk), wp.float64(diss_prony), wp.float64(diss_hg)
-        )
-    if hex_stress_out.shape[0] > 0:
-        hex_stress_out[e] = sym_to_vec6(sigma)
+    return eval_hex8_force

@@ -359,6 +359,9 @@ class ModelBuilder:
         model.class_hourglass_damping = arr(c_hg[first], float)
         model.class_hourglass_enhanced = arr(hg_blocks[first], wp.mat33)
         model.hex_prony_offset = arr(offset.astype(np.int32), wp.int32)
+        # element groups, each launched with its own specialised force kernel (elastic, Prony)
+        model.hex_groups = [(flag, arr(np.flatnonzero(is_prony == flag).astype(np.int32), wp.int32))
+                            for flag in (False, True) if np.any(is_prony == flag)]
         model.material_lambda = arr(lam, float)
         model.material_mu = arr(mu, float)
         model.material_density = arr(rho, float)

@@ -39,7 +39,9 @@ class Model:
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3).
     Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_class`` (M) the element's class;
     ``hex_prony_offset`` the element's index p among the Prony elements (M, −1 if elastic): its
-    history slot j is entry j·``prony_stride`` + p of State.hex_prony (slot-major). Elements of identical geometry and
+    history slot j is entry j·``prony_stride`` + p of State.hex_prony (slot-major);
+    ``hex_groups`` [(has Prony terms, element ids)] splits the elements between the specialised
+    force kernels (kernels/hex8.py). Elements of identical geometry and
     material share a class (``class_count`` K): ``class_b`` mean gradients [1/m] (K, 8, vec3);
     ``class_gamma`` hourglass vectors (K, 8, vec4); ``class_volume`` [m³]; ``class_length`` [m];
     ``class_material`` (K); ``class_hourglass_stiffness`` k_hg [N/m], ``class_hourglass_damping``
@@ -61,6 +63,7 @@ class Model:
         self.materials: list[Material] = []
         self.prony_history_count = 0
         self.prony_stride = 0
+        self.hex_groups: list = []  # (has Prony terms, element ids): one force kernel launch each
         self.extensions: dict = {}
 
     # counts -------------------------------------------------------------------------------

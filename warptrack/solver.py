@@ -80,24 +80,25 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     node_u_lo = _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo
     if model.hex_count == 0:
         return
-    wp.launch(
-        k_hex8.eval_hex8_force,
-        dim=model.hex_count,
-        inputs=[
-            model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
-            model.class_volume, model.class_length, model.class_material, hourglass_coeff,
-            model.class_hourglass_enhanced,
-            model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
-            model.material_prony_start, model.material_prony_count, model.material_relax,
-            model.prony_g, model.prony_tau, int(model.prony_stride),
-            node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
-            float(dt), float(increment_scale), int(hourglass_mode), float(bulk_linear),
-            float(bulk_quadratic), int(dynamic),
-        ],
-        outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
-        device=model.device,
-        block_dim=block_dim,
-    )
+    energy = energy_out.shape[0] > 0
+    for prony, ids in model.hex_groups:  # elastic and Prony elements: one specialised kernel each
+        wp.launch(
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy),
+            dim=ids.shape[0],
+            inputs=[
+                ids, model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
+                model.class_volume, model.class_length, model.class_material, hourglass_coeff,
+                model.class_hourglass_enhanced,
+                model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
+                model.material_prony_start, model.material_prony_count, model.material_relax,
+                model.prony_g, model.prony_tau, int(model.prony_stride),
+                node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
+                float(dt), float(increment_scale), float(bulk_linear), float(bulk_quadratic), int(dynamic),
+            ],
+            outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
+            device=model.device,
+            block_dim=block_dim,
+        )
 
 
 _EMPTY: dict = {}
