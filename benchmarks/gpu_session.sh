@@ -46,8 +46,8 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py tests/test_run.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
     studies) STUDY_BUDGET_S=$(( $(left) - 10 - ${RESERVE_S:-0} )) bash benchmarks/gpu_studies.sh ;;
     blocks) timeout "$(cap 200)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
-             --materials elastic prony --block-dims 64 128 256 --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;
-    profile) for w in half full; do
+             --materials elastic prony --block-dims ${BLOCK_DIMS:-64 128 256} --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;
+    profile) for w in ${PROFILE_WIDTHS:-half full}; do
            timeout "$(cap 120)" python3 benchmarks/profile_paper.py --device cuda:0 --width $w \
              --out $OUT/profile_paper_${w}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
          done ;;
