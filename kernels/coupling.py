@@ -12,7 +12,7 @@ PI64 = wp.constant(wp.float64(3.141592653589793))
 
 
 @wp.kernel
-def accumulate_vehicle_energy(
+def vehicle_energy_terms(
     # Model:
     vehicle_inv_mass: wp.array(dtype=wp.float64),
     vehicle_stiffness: wp.array2d(dtype=wp.float64),
@@ -34,44 +34,95 @@ def accumulate_vehicle_energy(
     vehicle_q_in: wp.array(dtype=wp.float64),
     vehicle_v_in: wp.array(dtype=wp.float64),
     vehicle_x_in: wp.array(dtype=wp.float64),
-    vehicle_energy_in: wp.array(dtype=wp.float64),
-    wheel_force: wp.array(dtype=wp.float64),
-    wheel_delta: wp.array(dtype=wp.float64),
     vehicle_v_next: wp.array(dtype=wp.float64),
     # Control:
     vehicle_speed: wp.array(dtype=wp.float64),
+    dt: wp.float64,
+    # Scratch out:
+    dof_terms: wp.array2d(dtype=wp.float64),
+    contact_samples: wp.array2d(dtype=wp.float64),
+):
+    """The terms of :func:`accumulate_vehicle_energy`, one thread each (launch with dim
+    10 + 4·contacts), so that the rail-top searches of the contacts run side by side instead of
+    one after another in a single thread (benchmarks/NOTES.md §9).
+
+    Threads 0–9, DOF i: ``dof_terms[i]`` = (½ m v_n², ½ q_i (Kq)_i, (C v_{n−1/2})_i v_n Δt,
+    f_g,i v_n Δt), v_n the mean of the half-step velocities. Threads 10 + 4c + k, contact c:
+    ``contact_samples[c, k]`` = the rail-top surface s = u_z + r [m] at x_c + VΔt/2 (k = 0) and
+    at x_c − VΔt/2 (k = 1) at u_n, and the rail-top velocity [m/s] at x_c from v_{n−1/2} (k = 2)
+    and v_{n+1/2} (k = 3)."""
+    t = wp.tid()
+    n = vehicle_q_in.shape[0]
+    if t < n:
+        i = t
+        vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
+        kq = wp.float64(0.0)
+        cv = wp.float64(0.0)
+        for j in range(n):
+            kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
+            cv += vehicle_damping[i, j] * vehicle_v_in[j]
+        dof_terms[i, 0] = wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
+        dof_terms[i, 1] = wp.float64(0.5) * vehicle_q_in[i] * kq
+        dof_terms[i, 2] = cv * vm * dt
+        dof_terms[i, 3] = vehicle_gravity_force[i] * vm * dt
+        return
+    c = (t - n) // 4
+    k = (t - n) - 4 * c
+    half = wp.float64(0.5) * vehicle_speed[0] * dt
+    xc = vehicle_x_in[0] - wheel_offset[c]
+    rail = wheel_rail[c]
+    lo = rail_top_start[rail]
+    hi = rail_top_start[rail + 1]
+    value = wp.float64(0.0)
+    if k == 0:
+        value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx,
+                                     xc + half) + rail_top_height(
+            rail_top_x, rail_top_node, lo, hi, node_u, xc + half, patch_length)
+    elif k == 1:
+        value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx,
+                                     xc - half) + rail_top_height(
+            rail_top_x, rail_top_node, lo, hi, node_u, xc - half, patch_length)
+    elif k == 2:
+        value = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v, xc, patch_length)
+    else:
+        value = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v_next, xc, patch_length)
+    contact_samples[c, k] = value
+
+
+@wp.kernel
+def accumulate_vehicle_energy(
+    # Scratch in (vehicle_energy_terms):
+    dof_terms: wp.array2d(dtype=wp.float64),
+    contact_samples: wp.array2d(dtype=wp.float64),
+    # State in:
+    vehicle_energy_in: wp.array(dtype=wp.float64),
+    wheel_force: wp.array(dtype=wp.float64),
+    wheel_delta: wp.array(dtype=wp.float64),
+    # Control:
     dt: wp.float64,
     # State out:
     vehicle_energy_out: wp.array(dtype=wp.float64),
     wheel_force_out: wp.array(dtype=wp.float64),
     wheel_delta_out: wp.array(dtype=wp.float64),
 ):
-    """Vehicle energies at t_n (launch with dim 1): kinetic ½ Σ m v_n² with v_n the mean of the
-    half-step velocities, suspension strain ½ qᵀKq, Hertz (2/5)·q·δ; and the increments over the
-    step of the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and the contact
-    work Σ q_c ṡ_c Δt, s_c = rail-top height under contact c (u_z interpolated + r): ṡ Δt =
+    """Vehicle energies at t_n (launch with dim 1, after :func:`vehicle_energy_terms`): kinetic
+    ½ Σ m v_n², suspension strain ½ qᵀKq, Hertz (2/5)·q·δ; and the increments over the step of
+    the damper dissipation (C v_{n−1/2})·v_n Δt, gravity work f_g·v_n Δt and the contact work
+    Σ q_c ṡ_c Δt, s_c = rail-top height under contact c (u_z interpolated + r): ṡ Δt =
     [s(x_c + VΔt/2) − s(x_c − VΔt/2)] at u_n (the point moving along the surface) + the weighted
-    rail-top velocity v_n Δt (the surface moving). Copies the contact forces of this step into
-    the output state."""
-    n = vehicle_q_in.shape[0]
+    rail-top velocity v_n Δt (the surface moving). The terms are summed in a fixed order.
+    Copies the contact forces of this step into the output state."""
     kinetic = wp.float64(0.0)
     strain = wp.float64(0.0)
     damp = wp.float64(0.0)
     grav = wp.float64(0.0)
-    for i in range(n):
-        vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
-        kinetic += wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
-        kq = wp.float64(0.0)
-        cv = wp.float64(0.0)
-        for j in range(n):
-            kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
-            cv += vehicle_damping[i, j] * vehicle_v_in[j]
-        strain += wp.float64(0.5) * vehicle_q_in[i] * kq
-        damp += cv * vm * dt
-        grav += vehicle_gravity_force[i] * vm * dt
+    for i in range(dof_terms.shape[0]):
+        kinetic += dof_terms[i, 0]
+        strain += dof_terms[i, 1]
+        damp += dof_terms[i, 2]
+        grav += dof_terms[i, 3]
     hertz = wp.float64(0.0)
     irr = wp.float64(0.0)
-    half = wp.float64(0.5) * vehicle_speed[0] * dt
     for c in range(wheel_force.shape[0]):
         q = wheel_force[c]
         d = wheel_delta[c]
@@ -79,23 +130,10 @@ def accumulate_vehicle_energy(
         wheel_delta_out[c] = d
         if q > wp.float64(0.0):
             hertz += wp.float64(0.4) * q * d
-        if q > wp.float64(0.0):
-            xc = vehicle_x_in[0] - wheel_offset[c]
-            rail = wheel_rail[c]
-            lo = rail_top_start[rail]
-            hi = rail_top_start[rail + 1]
-            s_ahead = sample_uniform_table(irregularity_values, rail, irregularity_x0,
-                                           irregularity_dx, xc + half) + rail_top_height(
-                rail_top_x, rail_top_node, lo, hi, node_u, xc + half, patch_length)
-            s_behind = sample_uniform_table(irregularity_values, rail, irregularity_x0,
-                                            irregularity_dx, xc - half) + rail_top_height(
-                rail_top_x, rail_top_node, lo, hi, node_u, xc - half, patch_length)
             # the rail under the contact moving (v_n = mean of the half steps, as the track's
             # integrator counts the same load's work), plus the contact point moving along it
-            v_rail = wp.float64(0.5) * (
-                rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v, xc, patch_length)
-                + rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v_next, xc, patch_length))
-            irr += q * (s_ahead - s_behind + v_rail * dt)
+            v_rail = wp.float64(0.5) * (contact_samples[c, 2] + contact_samples[c, 3])
+            irr += q * (contact_samples[c, 0] - contact_samples[c, 1] + v_rail * dt)
     vehicle_energy_out[0] = kinetic
     vehicle_energy_out[1] = strain
     vehicle_energy_out[2] = hertz

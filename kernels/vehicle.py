@@ -130,21 +130,11 @@ def segment_hat_integral(rail_top_x: wp.array(dtype=wp.float64), i: int, a: wp.f
 
 
 @wp.func
-def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
-                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
-                    patch_length: wp.float64):
-    """Rail-top u_z at x [m] on the line [lo, hi) (in the units of ``node_u``: [m] for
-    displacements, [m/s] for velocities): linear interpolation (``patch_length`` h <= 0) or its
-    mean over [x − h/2, x + h/2] (h [m]; the part beyond the line counts as a rigid rail, 0).
-    0 beyond the line's ends."""
+def span_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                node_u: wp.array(dtype=wp.vec3), a: wp.float64, b: wp.float64, seg_a: int, seg_b: int,
+                patch_length: wp.float64):
+    """Mean rail-top u_z over the patch span (a, b, seg_a, seg_b) of :func:`patch_span`."""
     z = wp.float64(0.0)
-    if patch_length <= wp.float64(0.0):
-        seg, w = point_weight(rail_top_x, lo, hi, x)
-        if seg >= 0:
-            z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
-                 + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
-        return z
-    a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
     for i in range(seg_a, seg_b + 1):
         ia, ib = segment_hat_integral(rail_top_x, i, a, b)
         z += (ia * wp.float64(node_u[rail_top_node[i]][2])
@@ -153,25 +143,52 @@ def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.ar
 
 
 @wp.func
-def add_rail_top_load(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
-                      lo: int, hi: int, x: wp.float64, patch_length: wp.float64, f: wp.vec3,
-                      node_f: wp.array(dtype=wp.vec3)):
-    """Add the load ``f`` [N] at x [m] on the line [lo, hi) to ``node_f`` with the weights
-    :func:`rail_top_height` interpolates with (its transpose, the consistent load): the two
-    bracketing nodes' linear weights (``patch_length`` h <= 0), or w_i = (1/h)∫_patch N_i over
-    [x − h/2, x + h/2] clipped to the line (h [m]). Nothing beyond the line's ends."""
+def point_height(rail_top_node: wp.array(dtype=wp.int32), node_u: wp.array(dtype=wp.vec3), seg: int,
+                 w: wp.float64):
+    """Rail-top u_z interpolated with the weights (seg, w) of :func:`point_weight` (0 for seg < 0)."""
+    z = wp.float64(0.0)
+    if seg >= 0:
+        z = ((wp.float64(1.0) - w) * wp.float64(node_u[rail_top_node[seg]][2])
+             + w * wp.float64(node_u[rail_top_node[seg + 1]][2]))
+    return z
+
+
+@wp.func
+def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
+                    patch_length: wp.float64):
+    """Rail-top u_z at x [m] on the line [lo, hi) (in the units of ``node_u``: [m] for
+    displacements, [m/s] for velocities): linear interpolation (``patch_length`` h <= 0) or its
+    mean over [x − h/2, x + h/2] (h [m]; the part beyond the line counts as a rigid rail, 0).
+    0 beyond the line's ends."""
     if patch_length <= wp.float64(0.0):
-        seg, w64 = point_weight(rail_top_x, lo, hi, x)
-        if seg >= 0:
-            w = float(w64)
-            wp.atomic_add(node_f, int(rail_top_node[seg]), (1.0 - w) * f)
-            wp.atomic_add(node_f, int(rail_top_node[seg + 1]), w * f)
-        return
+        seg, w = point_weight(rail_top_x, lo, hi, x)
+        return point_height(rail_top_node, node_u, seg, w)
     a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    return span_height(rail_top_x, rail_top_node, node_u, a, b, seg_a, seg_b, patch_length)
+
+
+@wp.func
+def add_span_load(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+                  a: wp.float64, b: wp.float64, seg_a: int, seg_b: int, patch_length: wp.float64,
+                  f: wp.vec3, node_f: wp.array(dtype=wp.vec3)):
+    """Add the load ``f`` [N] spread over the patch span (a, b, seg_a, seg_b) with the weights
+    w_i = (1/h)∫_patch N_i (h = ``patch_length`` [m])."""
     for i in range(seg_a, seg_b + 1):
         ia, ib = segment_hat_integral(rail_top_x, i, a, b)
         wp.atomic_add(node_f, int(rail_top_node[i]), float(ia / patch_length) * f)
         wp.atomic_add(node_f, int(rail_top_node[i + 1]), float(ib / patch_length) * f)
+
+
+@wp.func
+def add_point_load(rail_top_node: wp.array(dtype=wp.int32), seg: int, w64: wp.float64, f: wp.vec3,
+                   node_f: wp.array(dtype=wp.vec3)):
+    """Add the load ``f`` [N] on the two nodes of segment ``seg`` with the linear weights of
+    :func:`point_weight` (nothing for seg < 0)."""
+    if seg >= 0:
+        w = float(w64)
+        wp.atomic_add(node_f, int(rail_top_node[seg]), (1.0 - w) * f)
+        wp.atomic_add(node_f, int(rail_top_node[seg + 1]), w * f)
 
 
 @wp.kernel
@@ -218,7 +235,20 @@ def eval_wheel_contact(
     xw = vehicle_x[0] - wheel_offset[c]
     lo = rail_top_start[rail]
     hi = rail_top_start[rail + 1]
-    z_rail = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_u, xw, patch_length)
+    # one search for the height and the load (they use the same weights)
+    seg = int(-1)
+    w = wp.float64(0.0)
+    a = wp.float64(0.0)
+    b = wp.float64(0.0)
+    seg_a = int(0)
+    seg_b = int(-1)
+    z_rail = wp.float64(0.0)
+    if patch_length <= wp.float64(0.0):
+        seg, w = point_weight(rail_top_x, lo, hi, xw)
+        z_rail = point_height(rail_top_node, node_u, seg, w)
+    else:
+        a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, xw, patch_length)
+        z_rail = span_height(rail_top_x, rail_top_node, node_u, a, b, seg_a, seg_b, patch_length)
     r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
     delta = z_rail + r - vehicle_q[wheel_dof[c]]
     q = hertz_force(delta, hertz_g)
@@ -227,7 +257,10 @@ def eval_wheel_contact(
     if q > wp.float64(0.0):
         qf = float(q)
         f = float(friction) * qf * tangent_dir + wp.vec3(0.0, 0.0, -qf)
-        add_rail_top_load(rail_top_x, rail_top_node, lo, hi, xw, patch_length, f, node_f)
+        if patch_length <= wp.float64(0.0):
+            add_point_load(rail_top_node, seg, w, f, node_f)
+        else:
+            add_span_load(rail_top_x, rail_top_node, a, b, seg_a, seg_b, patch_length, f, node_f)
 
 
 @wp.kernel
@@ -251,26 +284,18 @@ def advance_vehicle(
     vehicle_v_out: wp.array(dtype=wp.float64),
     vehicle_x_out: wp.array(dtype=wp.float64),
 ):
-    """Central-difference step of the 10 vehicle DOFs (launch with dim 1). The outputs may alias
-    the inputs: everything is read before anything is written."""
-    q = vec10d()
-    v = vec10d()
-    for i in range(VEHICLE_DOF_COUNT):
-        q[i] = vehicle_q_in[i]
-        v[i] = vehicle_v_in[i]
-
-    f = vec10d()
-    for i in range(VEHICLE_DOF_COUNT):
-        fi = vehicle_gravity_force[i]
-        for j in range(VEHICLE_DOF_COUNT):
-            fi -= vehicle_stiffness[i, j] * q[j] + vehicle_damping[i, j] * v[j]
-        f[i] = fi
+    """Central-difference step of vehicle DOF i = tid (launch with dim 10, one thread per DOF;
+    a single thread would run the 10 × 10 products one after another). The outputs must not
+    alias the inputs (another thread reads q and v while this one writes its own)."""
+    i = wp.tid()
+    fi = vehicle_gravity_force[i]
+    for j in range(VEHICLE_DOF_COUNT):
+        fi -= vehicle_stiffness[i, j] * vehicle_q_in[j] + vehicle_damping[i, j] * vehicle_v_in[j]
     for c in range(wheel_force.shape[0]):
-        d = wheel_dof[c]
-        f[d] = f[d] + wheel_force[c]
-
-    for i in range(VEHICLE_DOF_COUNT):
-        vi = v[i] + dt * vehicle_inv_mass[i] * f[i]
-        vehicle_v_out[i] = vi
-        vehicle_q_out[i] = q[i] + dt * vi
-    vehicle_x_out[0] = vehicle_x_in[0] + dt * vehicle_speed[0]
+        if wheel_dof[c] == i:
+            fi = fi + wheel_force[c]
+    vi = vehicle_v_in[i] + dt * vehicle_inv_mass[i] * fi
+    vehicle_v_out[i] = vi
+    vehicle_q_out[i] = vehicle_q_in[i] + dt * vi
+    if i == 0:
+        vehicle_x_out[0] = vehicle_x_in[0] + dt * vehicle_speed[0]

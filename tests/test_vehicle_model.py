@@ -345,12 +345,32 @@ def _step(va, rail, irr, tab, node_u, node_f, dt, tangent=(1.0, 0.0, 0.0)):
         irregularity_x0=tab[0], irregularity_dx=tab[1], irregularity_values=irr,
         node_u=node_u, vehicle_q=va.q, vehicle_x=va.x,
         wheel_force=va.wheel_force, wheel_delta=va.wheel_delta, node_f=node_f)
+    q, v, x = _SPARE.setdefault(id(va), (wp.empty_like(va.q), wp.empty_like(va.v), wp.empty_like(va.x)))
     advance_vehicle(
         vehicle_inv_mass=va.inv_mass, vehicle_stiffness=va.stiffness, vehicle_damping=va.damping,
         vehicle_gravity_force=va.gravity_force, wheel_dof=va.wheel_dof,
         vehicle_q_in=va.q, vehicle_v_in=va.v, vehicle_x_in=va.x, wheel_force=va.wheel_force,
         vehicle_speed=va.speed, dt=dt,
-        vehicle_q_out=va.q, vehicle_v_out=va.v, vehicle_x_out=va.x)
+        vehicle_q_out=q, vehicle_v_out=v, vehicle_x_out=x)
+    wp.copy(va.q, q)
+    wp.copy(va.v, v)
+    wp.copy(va.x, x)
+
+
+_SPARE = {}  # per VehicleArrays: the output arrays of advance_vehicle (it does not work in place)
+
+
+def test_advance_vehicle_refuses_in_place_update():
+    """advance_vehicle runs one thread per DOF, each reading every q and v: writing into its
+    inputs would race, so aliased outputs are refused with the field named."""
+    s = vehicle_system(PAPER_VEHICLE)
+    va = VehicleArrays.create(s, x_lead=0.0, speed=1.0, device="cpu")
+    with pytest.raises(ValueError, match="vehicle_q_out is vehicle_q_in"):
+        advance_vehicle(
+            vehicle_inv_mass=va.inv_mass, vehicle_stiffness=va.stiffness, vehicle_damping=va.damping,
+            vehicle_gravity_force=va.gravity_force, wheel_dof=va.wheel_dof,
+            vehicle_q_in=va.q, vehicle_v_in=va.v, vehicle_x_in=va.x, wheel_force=va.wheel_force,
+            vehicle_speed=va.speed, dt=1e-5, vehicle_q_out=va.q, vehicle_v_out=va.v, vehicle_x_out=va.x)
 
 
 KERNEL_RTOL = 1e-9

@@ -403,6 +403,9 @@ class VehicleCoupling:
         # scratch: contact forces of the current step (eval_forces -> advance)
         self._wheel_force = f64(np.zeros(s.contact_count))
         self._wheel_delta = f64(np.zeros(s.contact_count))
+        # scratch of the energy account (coupling_kernels.vehicle_energy_terms)
+        self._dof_terms = wp.zeros((DOF_COUNT, 4), dtype=wp.float64, device=self.device)
+        self._contact_samples = wp.zeros((s.contact_count, 4), dtype=wp.float64, device=self.device)
         q0, loads = static_equilibrium(s)
         self._q_init = q0
         self.static_loads = loads
@@ -465,14 +468,18 @@ class VehicleCoupling:
             vehicle_q_out=vo.q, vehicle_v_out=vo.v, vehicle_x_out=vo.x)
         x0, dx, _ = self.table
         wp.launch(
-            coupling_kernels.accumulate_vehicle_energy, dim=1,
+            coupling_kernels.vehicle_energy_terms, dim=DOF_COUNT + 4 * self.system.contact_count,
             inputs=[self.inv_mass, self.stiffness, self.damping, self.gravity_force,
                     self.wheel_offset, self.wheel_rail, self.rail_top_x, self.rail_top_node,
                     self.rail_top_start, wp.float64(self.patch_length), wp.float64(x0),
                     wp.float64(dx), self.irregularity, state_in.node_u, state_in.node_v,
-                    state_out.node_v, vi.q, vi.v, vi.x,
-                    vi.energy, self._wheel_force,
-                    self._wheel_delta, vo.v, self.speed, wp.float64(dt)],
+                    state_out.node_v, vi.q, vi.v, vi.x, vo.v, self.speed, wp.float64(dt)],
+            outputs=[self._dof_terms, self._contact_samples],
+            device=self.device)
+        wp.launch(
+            coupling_kernels.accumulate_vehicle_energy, dim=1,
+            inputs=[self._dof_terms, self._contact_samples, vi.energy, self._wheel_force,
+                    self._wheel_delta, wp.float64(dt)],
             outputs=[vo.energy, vo.wheel_force, vo.wheel_delta],
             device=self.device)
 

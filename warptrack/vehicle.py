@@ -570,7 +570,7 @@ def advance_vehicle(
     vehicle_speed, dt,
     vehicle_q_out, vehicle_v_out, vehicle_x_out,
 ):
-    """One central-difference step of the 10 vehicle DOFs (one single-thread launch, no sync).
+    """One central-difference step of the 10 vehicle DOFs (one launch of 10 threads, no sync).
 
     Model: ``vehicle_inv_mass`` wp.float64 shape [10]; ``vehicle_stiffness``,
     ``vehicle_damping`` wp.float64 shape [10, 10]; ``vehicle_gravity_force`` wp.float64 [N] shape
@@ -579,10 +579,14 @@ def advance_vehicle(
     [1]; ``wheel_force`` [N] shape [c] from :func:`eval_wheel_rail_forces` at this step.
     Control: ``vehicle_speed`` wp.float64 [m/s] shape [1]; ``dt`` [s] (the track's step).
     State out: ``vehicle_q_out`` (q_{n+1}), ``vehicle_v_out`` (v_{n+1/2}), ``vehicle_x_out``;
-    they may be the input arrays (in-place update)."""
+    they must be other arrays than the inputs (ValueError otherwise)."""
+    for name, a, b in (("q", vehicle_q_in, vehicle_q_out), ("v", vehicle_v_in, vehicle_v_out),
+                       ("x", vehicle_x_in, vehicle_x_out)):
+        if a.ptr == b.ptr:
+            raise ValueError(f"advance_vehicle: vehicle_{name}_out is vehicle_{name}_in; pass another array")
     wp.launch(
         vehicle_kernels.advance_vehicle,
-        dim=1,
+        dim=DOF_COUNT,
         inputs=[vehicle_inv_mass, vehicle_stiffness, vehicle_damping, vehicle_gravity_force,
                 wheel_dof, vehicle_q_in, vehicle_v_in, vehicle_x_in, wheel_force,
                 vehicle_speed, wp.float64(dt)],
