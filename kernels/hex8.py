@@ -91,8 +91,11 @@ _VARIANTS = {}
 
 
 def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
-    RATES = PRONY or HOURGLASS == 1  # the full strain rate and the hourglass rates are needed
-    RELAX_HG = PRONY and (HOURGLASS == 0 or HOURGLASS == 2)
+    RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
+    RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
+    STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
+    VISCOUS = HOURGLASS == HOURGLASS_VISCOUS
+    ENHANCED = HOURGLASS == HOURGLASS_ENHANCED
 
     @wp.kernel(enable_backward=False, module="unique")
     def eval_hex8_force(
@@ -278,14 +281,14 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
         energy_hg = float(0.0)
         diss_hg = float(0.0)
         khg = class_hourglass[c]
-        if wp.static(HOURGLASS == 0):  # stiffness
+        if wp.static(STIFFNESS):
             Q0 = khg * q0
             Q1 = khg * q1
             Q2 = khg * q2
             Q3 = khg * q3
             if wp.static(ENERGY):
                 energy_hg = 0.5 * khg * (wp.dot(q0, q0) + wp.dot(q1, q1) + wp.dot(q2, q2) + wp.dot(q3, q3))
-        if wp.static(HOURGLASS == 1):  # viscous
+        if wp.static(VISCOUS):
             if dynamic != 0:
                 Q0 = khg * qd0
                 Q1 = khg * qd1
@@ -293,7 +296,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
                 Q3 = khg * qd3
                 if wp.static(ENERGY):
                     diss_hg = khg * (wp.dot(qd0, qd0) + wp.dot(qd1, qd1) + wp.dot(qd2, qd2) + wp.dot(qd3, qd3)) * dt
-        if wp.static(HOURGLASS == 2):  # enhanced
+        if wp.static(ENHANCED):
             # assumed-strain (physical) stiffness K_αβ from geometry and material, see kernels/hourglass.py
             Q0, Q1, Q2, Q3, energy_hg = enhanced_resultants(class_hourglass_enhanced, c, q0, q1, q2, q3)
 
@@ -307,7 +310,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
             dQ2 = khg * (increment_scale * qd2)
             dQ3 = khg * (increment_scale * qd3)
             k_arm = khg  # arm stiffness for the energy account (exact for the stiffness form)
-            if wp.static(HOURGLASS == 2):
+            if wp.static(ENHANCED):
                 dQ0, dQ1, dQ2, dQ3, unused = enhanced_resultants(
                     class_hourglass_enhanced, c, increment_scale * qd0, increment_scale * qd1,
                     increment_scale * qd2, increment_scale * qd3)

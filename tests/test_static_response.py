@@ -40,6 +40,10 @@ def test_refine_preset_all_groups_by_two_is_fine():
         refine_preset("paper", ballast=2)
     with pytest.raises(ValueError, match=r"factor rail = 0 is outside \[1, 16\]"):
         refine_preset("paper", rail=0)
+    with pytest.raises(ValueError, match="surface_cells_z a second time"):
+        refine_preset("paper", subgrade=2, surface_z=2)
+    parts = refine_preset("paper", surface_z=2, deep_z=2, subgrade_y=2)
+    assert parts == dataclasses.replace(refine_preset("paper", subgrade=2), name=parts.name)
 
 
 def test_static_wheel_load_equilibrium():

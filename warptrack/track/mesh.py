@@ -149,6 +149,10 @@ REFINEMENT_GROUPS = {
     "track_y": ("slab_dy", "base_dy", "patch_y_cells", "boss_radial_cells", "notch_radial_cells"),
     "x": ("track_cells_per_fastener",),
     "subgrade": ("subgrade_dy", "surface_cells_z", "bottom_cells_z", "body_cells_z"),
+    # the subgrade group's parts, to split its change (not combined with "subgrade" itself)
+    "surface_z": ("surface_cells_z",),
+    "deep_z": ("bottom_cells_z", "body_cells_z"),
+    "subgrade_y": ("subgrade_dy",),
 }
 
 
@@ -159,6 +163,9 @@ def refine_preset(preset, name: str | None = None, **factors: int) -> MeshPreset
     their thickness), ``track_y`` (lateral cells of slab, base, joint patch, boss and notch),
     ``x`` (slab, base and subgrade cells per fastener spacing), ``subgrade`` (through each
     subgrade layer, and laterally beyond the base). All groups by 2 turn ``paper`` into ``fine``.
+    The subgrade group's parts can be refined alone: ``surface_z`` (through the surface layer),
+    ``deep_z`` (through the bottom layer and the body), ``subgrade_y`` (laterally beyond the
+    base); overlapping groups in one call are refused.
 
     >>> refine_preset("paper", subgrade=4).body_cells_z
     12
@@ -168,6 +175,10 @@ def refine_preset(preset, name: str | None = None, **factors: int) -> MeshPreset
     for group, k in factors.items():
         if group not in REFINEMENT_GROUPS:
             raise ValueError(f"refine_preset: group {group!r} is not one of {sorted(REFINEMENT_GROUPS)}")
+        shared = [f for f in REFINEMENT_GROUPS[group] if f in changes]
+        if shared:
+            raise ValueError(f"refine_preset: group {group!r} refines {', '.join(shared)} a second time "
+                             f"(groups {sorted(factors)} overlap)")
         if not (isinstance(k, int) and 1 <= k <= 16):
             raise ValueError(f"refine_preset: factor {group} = {k!r} is outside [1, 16] (an integer)")
         for f in REFINEMENT_GROUPS[group]:
