@@ -14,7 +14,8 @@ mesh to the next can be split into the parts that cause it, and a group refined 
 shows its order of convergence.
 
 A variant is a preset name or ``PRESET+GROUPk[+GROUPk...]`` (k the factor, default 2), e.g.
-``paper+subgrade4`` or ``coarse+rail2+x2``. Groups: rail, track_z, track_y, x, subgrade.
+``paper+subgrade4`` or ``coarse+rail2+x2``, optionally followed by ``@FIELD=VALUE`` settings of
+the preset, e.g. ``paper@subgrade_grading=1.3``. Groups: rail, track_z, track_y, x, subgrade.
 Each variant's record: elements, DOFs, solve time and, per load case, the keys of
 :data:`warptrack.track.static_response.RESPONSE_KEYS`. The CPU (scipy SuperLU) solves; the
 direct solve's memory limits a variant to about 3e5 DOFs on a 24 GB machine.
@@ -23,6 +24,7 @@ direct solve's memory limits a variant to about 3e5 DOFs on a 24 GB machine.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import sys
@@ -41,6 +43,7 @@ def preset_for(variant: str):
     """The :class:`MeshPreset` of a variant name."""
     from warptrack.track.mesh import PRESETS, REFINEMENT_GROUPS, refine_preset
 
+    variant, *sets = variant.split("@")
     base, *groups = variant.split("+")
     if base not in PRESETS:
         raise SystemExit(f"variant {variant!r}: unknown preset {base!r}; presets are {sorted(PRESETS)}")
@@ -50,7 +53,14 @@ def preset_for(variant: str):
         if m is None or m.group(1) not in REFINEMENT_GROUPS:
             raise SystemExit(f"variant {variant!r}: unknown group {g!r}; groups are {sorted(REFINEMENT_GROUPS)}")
         factors[m.group(1)] = int(m.group(2) or 2)
-    return refine_preset(base, name=variant, **factors)
+    preset = refine_preset(base, **factors)
+    fields = {}
+    for item in sets:
+        key, _, value = item.partition("=")
+        if not hasattr(preset, key) or key == "name":
+            raise SystemExit(f"variant {variant!r}: {key!r} is not a MeshPreset field")
+        fields[key] = type(getattr(preset, key))(value)
+    return dataclasses.replace(preset, name="@".join([variant, *sets]), **fields)
 
 
 def markdown(rec: dict, case: str = "bogie") -> str:

@@ -84,6 +84,30 @@ def test_options_and_preset_validation():
         MeshPreset(slab_cells_z=0)
     with pytest.raises(ValueError, match="preset"):
         build_track_mesh(TrackGeometry(), "huge")
+    with pytest.raises(ValueError, match=r"subgrade_grading = 0.9 is outside \[1, 3\]"):
+        MeshPreset(subgrade_grading=0.9)
+
+
+def test_graded_subgrade_lines():
+    """``subgrade_grading`` > 1: the lateral cells beyond the base start at ``base_dy`` at the base
+    edge and grow by the ratio until they reach ``subgrade_dy``, then stay at most that; the
+    lines still end at the subgrade's edge. Ratio 1 keeps the uniform cells (the presets)."""
+    import dataclasses
+
+    from warptrack.track.mesh import track_y_lines
+
+    g = TrackGeometry()
+    paper = PRESETS["paper"]
+    uniform, _ = track_y_lines(g, paper, 0.0)
+    graded, _ = track_y_lines(g, dataclasses.replace(paper, subgrade_grading=1.3), 0.0)
+    edge = g.base_width / 2
+    assert graded[-1] == pytest.approx(g.subgrade_width / 2) and uniform[-1] == pytest.approx(g.subgrade_width / 2)
+    np.testing.assert_array_equal(graded[graded <= edge + 1e-12], uniform[uniform <= edge + 1e-12])
+    cells = np.diff(graded[graded >= edge - 1e-12])
+    assert cells[0] == pytest.approx(paper.base_dy)
+    growth = cells[1:-1] / cells[:-2]
+    assert np.all(growth <= 1.3 + 1e-9) and np.all(cells <= paper.subgrade_dy + 1e-9)
+    assert len(cells) > len(np.diff(uniform[uniform >= edge - 1e-12]))
 
 
 def test_materials_table7():

@@ -59,6 +59,10 @@ class MeshPreset:
         slab_dy: largest lateral cell in the slab footprint [m].
         base_dy: largest lateral cell between the slab edge and the base edge [m].
         subgrade_dy: largest lateral cell beyond the base edge [m].
+        subgrade_grading: growth ratio of the lateral cells beyond the base edge [-]: 1 (default)
+            cells of ``subgrade_dy``; > 1 cells starting at ``base_dy`` at the base edge and
+            growing by this ratio up to ``subgrade_dy`` (the base edge bearing on the soil is a
+            stress singularity; README, static study).
         patch_extent_y: lateral half-extent a_y of the joint patch [m]; None: up to the first
             fastener node line (rail centre − fastener spread).
         patch_y_cells: cells across the patch's lateral extent [-].
@@ -77,6 +81,7 @@ class MeshPreset:
     slab_dy: float = 0.25
     base_dy: float = 0.3
     subgrade_dy: float = 1.25
+    subgrade_grading: float = 1.0
     patch_extent_y: float | None = None
     patch_y_cells: int = 1
     patch_margin: float = 0.1
@@ -102,6 +107,8 @@ class MeshPreset:
             v = getattr(self, n)
             if not (math.isfinite(v) and 0.01 <= v <= 10.0):
                 raise ValueError(f"MeshPreset.{n} = {v!r} is outside [0.01, 10] m")
+        if not (math.isfinite(self.subgrade_grading) and 1.0 <= self.subgrade_grading <= 3.0):
+            raise ValueError(f"MeshPreset.subgrade_grading = {self.subgrade_grading!r} is outside [1, 3]")
         if not (0.2 <= self.boss_core_fraction <= 0.8):
             raise ValueError(f"MeshPreset.boss_core_fraction = {self.boss_core_fraction} is outside [0.2, 0.8]")
 
@@ -232,8 +239,22 @@ def track_y_lines(geom: TrackGeometry, preset: MeshPreset, spread: float) -> tup
         ys += [yr, yr + spread]
     ys += _fill(ys[-1], geom.slab_width / 2, preset.slab_dy)
     ys += _fill(ys[-1], geom.base_width / 2, preset.base_dy)
-    ys += _fill(ys[-1], geom.subgrade_width / 2, preset.subgrade_dy)
+    ys += _graded(ys[-1], geom.subgrade_width / 2, preset.base_dy, preset.subgrade_dy,
+                  preset.subgrade_grading)
     return np.array(ys), float(a_y)
+
+
+def _graded(a: float, b: float, h0: float, h: float, ratio: float) -> list[float]:
+    """Points after ``a`` up to and including ``b`` [m]: cells growing from ``h0`` by ``ratio``
+    until they reach ``h``, then equal cells no longer than ``h`` (ratio 1: :func:`_fill`)."""
+    if ratio <= 1.0 or h0 >= h:
+        return _fill(a, b, h)
+    out, x, step = [], a, h0
+    while step < h and x + step < b - 1e-9:
+        x += step
+        out.append(x)
+        step *= ratio
+    return out + _fill(x, b, h) if x < b - 1e-9 else out
 
 
 def rail_lines(geom: TrackGeometry, preset: MeshPreset):
