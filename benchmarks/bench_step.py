@@ -25,7 +25,7 @@ from harness import environment, time_steps, write_json  # noqa: E402
 from warptrack.builder import ModelBuilder  # noqa: E402
 from warptrack.materials import Material  # noqa: E402
 from warptrack.model import Control  # noqa: E402
-from warptrack.solver import ExplicitSolver, SolverConfig  # noqa: E402
+from warptrack.solver import ELEMENT_BLOCK_DIM, ExplicitSolver, SolverConfig  # noqa: E402
 
 
 def build(n_elements: int, material: str, device):
@@ -80,7 +80,7 @@ def main(argv=None):
     p.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     p.add_argument("--materials", nargs="+", default=["elastic", "prony"])
     p.add_argument("--hourglass", default="stiffness")
-    p.add_argument("--block-dims", type=int, nargs="+", default=[128],
+    p.add_argument("--block-dims", type=int, nargs="+", default=[ELEMENT_BLOCK_DIM],
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)

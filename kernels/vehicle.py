@@ -33,8 +33,6 @@ wp.set_module_options({"enable_backward": False})
 VEHICLE_DOF_COUNT = wp.constant(10)
 HERTZ_EXPONENT = wp.constant(wp.float64(1.5))
 
-vec10d = wp.types.vector(length=10, dtype=wp.float64)
-
 
 @wp.func
 def hertz_force(delta: wp.float64, hertz_g: wp.float64):

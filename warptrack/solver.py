@@ -28,6 +28,11 @@ HOURGLASS_MODES = {
 }
 
 
+#: CUDA threads per block of the element-force kernel: 128 measured fastest on an H100 against 256
+#: (benchmarks/NOTES.md §9); a speed setting, results do not depend on it.
+ELEMENT_BLOCK_DIM = 128
+
+
 @dataclass(frozen=True, kw_only=True)
 class SolverConfig:
     """Settings of the explicit solver.
@@ -39,15 +44,14 @@ class SolverConfig:
         bulk_quadratic: quadratic bulk-viscosity coefficient b2 [-] (ABAQUS default 1.2).
         safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
         element_block_dim: CUDA threads per block of the element-force kernel, a multiple of 32 in
-            [32, 1024] (a speed setting: results do not depend on it). 128 measured fastest on an
-            H100 against 256 (benchmarks/NOTES.md §9).
+            [32, 1024] (default :data:`ELEMENT_BLOCK_DIM`).
     """
 
     hourglass: str = "stiffness"
     bulk_linear: float = 0.06
     bulk_quadratic: float = 1.2
     safety_factor: float = 0.9
-    element_block_dim: int = 128
+    element_block_dim: int = ELEMENT_BLOCK_DIM
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -68,7 +72,8 @@ class SolverConfig:
 def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
-                     bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None, block_dim: int = 128):
+                     bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
+                     block_dim: int = ELEMENT_BLOCK_DIM):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
