@@ -45,7 +45,8 @@ def main(argv=None):
             "build_s", "preload_s", "compile_s", "dynamic_run_s", "ms_per_step", "hourglass_to_internal",
             "rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
             "ca_mortar_displacement_mm", "ca_mortar_compression_mm", "ca_mortar_acceleration_g",
-            "base_displacement_mm", "wheel_rail_force_kN", "car_body_acceleration_m_s2"]
+            "base_displacement_mm", "wheel_rail_force_kN", "car_body_acceleration_m_s2", "energy",
+            "preload_solves"]
     rec = {k: s.get(k) for k in keys}
     rec["element_updates_per_s"] = s["elements"] / (s["ms_per_step"] * 1e-3) if s.get("ms_per_step") else None
     out = args.out or f"benchmarks/results/paper_{args.preset}_{args.width}_{tag}.json"

@@ -56,22 +56,26 @@ def copy_bandwidth(device, nbytes=1 << 28) -> float:
     return 2 * nbytes * reps / (time.perf_counter() - t0)
 
 
-def element_bytes(model) -> int:
+def element_bytes(model, assembly: str = "gather") -> int:
     """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
-    Prony offset read (40 B) and 8 corner forces written (96 B); per node u, its remainder
-    and v read once (36 B); Prony histories read and written (2 × 24 B per term); the per-class
-    data (a few hundred classes) stays in cache and is not counted."""
+    Prony offset read (40 B) and, with ``assembly="gather"``, 8 corner forces written (96 B);
+    per node u, its remainder and v read once (36 B); Prony histories read and written (2 × 24 B
+    per term); the per-class data (a few hundred classes) stays in cache and is not counted.
+    With ``"atomic"`` the forces are added to the nodal buffer in the L2 cache; that buffer's
+    DRAM traffic is the integrator's (it reads and clears it)."""
     M, N = model.hex_count, model.node_count
-    return M * (40 + 96) + N * 36 + model.prony_history_count * 24 * 2
+    corner = 96 if assembly == "gather" else 0
+    return M * (40 + corner) + N * 36 + model.prony_history_count * 24 * 2
 
 
-def step_bytes(model) -> int:
-    """Compulsory bytes of a whole step: the element pass, then the integrator's gather (corner
-    forces 96 B and incidence 32 B per element; per node mass, free mask, constant force, u,
-    its remainder, v, force buffers read and cleared, u, remainder and v written: 4 + 12·13 B,
-    and the 4 B start of its incidence range)."""
+def step_bytes(model, assembly: str = "gather") -> int:
+    """Compulsory bytes of a whole step: the element pass, then the integrator: with
+    ``assembly="gather"`` the corner forces (96 B) and incidence (32 B) per element and the 4 B
+    start of each node's incidence range; per node mass, free mask, constant force, u, its
+    remainder, v, the two force buffers read and cleared, u, remainder and v written: 4 + 12·13 B."""
     M, N = model.hex_count, model.node_count
-    return element_bytes(model) + M * (96 + 32) + N * (4 + 12 * 13 + 4)
+    gather = M * (96 + 32) + N * 4 if assembly == "gather" else 0
+    return element_bytes(model, assembly) + gather + N * (4 + 12 * 13)
 
 
 def main(argv=None):
@@ -82,6 +86,8 @@ def main(argv=None):
     p.add_argument("--hourglass", default="stiffness")
     p.add_argument("--block-dims", type=int, nargs="+", default=[ELEMENT_BLOCK_DIM],
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
+    p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic"],
+                   help="SolverConfig.force_assembly, one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -91,12 +97,13 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material, size, block_dim in [(m, s, b) for m in args.materials for s in args.sizes
-                                      for b in args.block_dims]:
+    for material, size, block_dim, assembly in [(m, s, b, a) for m in args.materials for s in args.sizes
+                                                for b in args.block_dims for a in args.assembly]:
         t0 = time.perf_counter()
         model = build(size, material, device)
         t_build = time.perf_counter() - t0
-        solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim))
+        solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim,
+                                                   force_assembly=assembly))
         a, b = model.state(track_energy=False), model.state(track_energy=False)
         a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
         dt = solver.stable_dt()
@@ -121,13 +128,14 @@ def main(argv=None):
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
         row = {
             "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
+            "force_assembly": assembly,
             "elements": model.hex_count,
             "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
             **timing, "element_updates_per_s": ups,
             "finite": bool(np.isfinite(a.node_u.numpy()).all()),
         }
-        nbytes = element_bytes(model)
-        sbytes = step_bytes(model)
+        nbytes = element_bytes(model, assembly)
+        sbytes = step_bytes(model, assembly)
         row["element_kernel_ms"] = kernel["ms_per_step"]
         row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
         row["element_bytes"] = nbytes
@@ -139,7 +147,7 @@ def main(argv=None):
             row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
-        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d}  step {1e3 * timing['ms_per_step']:.1f} us  "
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6}  step {1e3 * timing['ms_per_step']:.1f} us  "
               f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
               f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"

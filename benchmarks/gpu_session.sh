@@ -12,6 +12,12 @@
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
 #   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
 #   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py)
+#   paper_atomic  the paper's case with solver.force_assembly = "atomic"
+#   graded  coarse, paper and fine presets (half model) with mesh.subgrade_grading = $GRADING
+#           (default 1.3), for the mesh convergence of issue 6
+#   preload preload_check.py (device CG against the host's float64 CG) on $PRELOAD_CASES
+#           (default "coarse:full paper:full")
+#   coarse_full  the coarse case full width (its CPU run: CA mortar acceleration 0.391 g)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -36,9 +42,18 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
   [ "$(left)" -gt 10 ] || break
   case $part in
     bench) timeout "$(cap 75)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
-             --materials elastic prony --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
+             --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
     paper) run_case paper_full 90 --width full; cp /tmp/runs/paper_full/figure10_histories.png $OUT/ 2>/dev/null ;;
+    paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
+    graded) for pr in coarse paper fine; do
+           run_case ${pr}_half_graded 150 --preset $pr --width half --set mesh.subgrade_grading=${GRADING:-1.3}
+         done ;;
+    preload) for pc in ${PRELOAD_CASES:-coarse:full paper:full}; do
+           timeout "$(cap 150)" python3 benchmarks/preload_check.py --device cuda:0 --preset ${pc%%:*} --width ${pc##*:} \
+             --out $OUT/preload_${pc%%:*}_${pc##*:}_cuda0.json 2>&1 | cut -c1-600 | grep -vE "^\{|^ "
+         done ;;
+    coarse_full) run_case coarse_full 60 --preset coarse --width full ;;
     paper_half) run_case paper_half 70 --preset paper --width half ;;
     fine) run_case fine_half 150 --preset fine --width half ;;
     tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda" -p no:cacheprovider \

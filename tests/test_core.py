@@ -77,14 +77,15 @@ def test_symmetry_plane_and_unknown_set():
         b.fix("missing")
 
 
-def test_step_is_graph_capturable(device):
+@pytest.mark.parametrize("assembly", ["gather", "atomic"])
+def test_step_is_graph_capturable(device, assembly):
     """On CUDA, a loop of steps captured into a graph gives the same state as direct launches
     (same kernels in the same order: identical up to the float32 atomics' summation order, which
     varies run to run on a GPU; 1e-5 of the largest displacement bounds that rounding)."""
     if not device.startswith("cuda"):
         pytest.skip("CUDA graph capture needs a CUDA device")
     model, _, tip = V.cantilever((20, 2, 2), device)
-    solver = ExplicitSolver(model)
+    solver = ExplicitSolver(model, SolverConfig(force_assembly=assembly))
     dt = solver.stable_dt()
     a, b = model.state(), model.state()
     a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
@@ -101,6 +102,41 @@ def test_step_is_graph_capturable(device):
         solver.step(d, c, Control(), dt)
     ua, uc = a.node_u.numpy(), c.node_u.numpy()
     np.testing.assert_allclose(ua, uc, rtol=0, atol=1e-5 * np.abs(uc).max())
+
+
+ASSEMBLY_ATOL = 1e-5
+"""Gather against atomic force assembly, relative to the largest displacement [-]: the two sum
+each node's (at most 8) element forces in a different order, so every step differs by float32
+rounding (~8 · 6e-8 of the force); over 200 steps of a stable linear oscillation such
+differences add up, they do not grow, and 1e-5 bounds them with margin (the same bound as the
+graph-capture test above)."""
+
+
+def test_atomic_and_gather_assembly_agree(device):
+    """``SolverConfig.force_assembly``: the atomic path (element forces added to the nodal buffer)
+    and the default gather path (per-corner forces summed by the integrator) integrate the same
+    equations, so a vibrating cantilever moves the same within float32 summation-order rounding;
+    the atomic path must also capture into a CUDA graph (no allocation in its step)."""
+    out = {}
+    for assembly in ("gather", "atomic"):
+        model, _, tip = V.cantilever((20, 2, 2), device)
+        solver = ExplicitSolver(model, SolverConfig(force_assembly=assembly))
+        assert (solver.hex_force is None) == (assembly == "atomic")
+        dt = solver.stable_dt()
+        a, b = model.state(), model.state()
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+        for _ in range(100):
+            solver.step(a, b, Control(), dt)
+            solver.step(b, a, Control(), dt)
+        out[assembly] = a.node_u.numpy()
+    ug, ua = out["gather"], out["atomic"]
+    assert np.abs(ug).max() > 1e-4  # the beam moved
+    np.testing.assert_allclose(ua, ug, rtol=0, atol=ASSEMBLY_ATOL * np.abs(ug).max())
+
+
+def test_force_assembly_is_validated():
+    with pytest.raises(ValueError, match="force_assembly"):
+        SolverConfig(force_assembly="scatter")
 
 
 def test_cpu_and_cuda_agree():

@@ -45,6 +45,9 @@ class Case:
             form is 7 % off, for 12–20 % more time per step — issue 3, tests/test_hourglass.py;
             "stiffness" is what ABAQUS/Explicit's C3D8R default, relax stiffness, corresponds to).
         safety_factor: fraction of the stable time step, in (0, 1].
+        force_assembly: "gather" (default: element forces summed per node in a fixed order,
+            bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
+            GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
         device: Warp device ("cpu", "cuda", "cuda:0").
         record_every: history sampling interval in steps, ≥ 1.
         checkpoint_every: checkpoint interval [s] of wall time, ≥ 0 (0: no checkpoints).
@@ -76,6 +79,7 @@ class Case:
     duration: float = 0.0
     hourglass: str = "enhanced"
     safety_factor: float = 0.9
+    force_assembly: str = "gather"
     device: str = "cpu"
     record_every: int = 10
     checkpoint_every: float = 60.0
@@ -114,6 +118,8 @@ class Case:
             bad("solver.hourglass", self.hourglass, "stiffness | viscous | enhanced")
         if not (0 < self.safety_factor <= 1):
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
+        if self.force_assembly not in ("gather", "atomic"):
+            bad("solver.force_assembly", self.force_assembly, "gather | atomic")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:
@@ -182,6 +188,7 @@ _KEYS = [
     ("run", "cuda_graph", "cuda_graph", _ident, bool),
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
+    ("solver", "force_assembly", "force_assembly", _ident, str),
 ]
 
 

@@ -260,10 +260,11 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
     """Fully relaxed static solve (``dt = inf``) with extra nodal loads ``node_loads`` [N]
     (shape [node_count, 3]) on top of the model's loads and gravity.
 
-    ``method``: ``"solver"`` = ``solver.solve_static``; ``"host"`` = :func:`host_static_solve`
-    (the same CG with numpy vector algebra, the CPU work-around); ``"auto"`` = on CPU devices the
-    host CG, except for viscoelastic models small enough for the solver's direct LU
-    (:data:`warptrack.solver.DIRECT_MAX_DOFS`); the solver on GPUs.
+    ``method``: ``"solver"`` = ``solver.solve_static`` (its own automatic choice);
+    ``"cg"``/``"direct"`` = ``solver.solve_static`` with that method; ``"host"`` =
+    :func:`host_static_solve` (the same CG with numpy vector algebra, the CPU work-around);
+    ``"auto"`` = on CPU devices the host CG, except for viscoelastic models small enough for the
+    solver's direct LU (:data:`warptrack.solver.DIRECT_MAX_DOFS`); the solver on GPUs.
 
     Work-around: ``solve_static`` does not see extensions, so the loads are added to
     ``model.node_f_const`` for its solve and the original is restored afterwards (the model is
@@ -276,27 +277,28 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
         method = "host" if (model.device.is_cpu and not direct) else "solver"
     if method == "host":
         return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol)
-    if method != "solver":
-        raise ValueError(f"solve_static_with_loads: method must be 'auto', 'host' or 'solver', "
-                         f"got {method!r}")
+    if method not in ("solver", "cg", "direct"):
+        raise ValueError(f"solve_static_with_loads: method must be 'auto', 'host', 'solver', 'cg' "
+                         f"or 'direct', got {method!r}")
+    how = "auto" if method == "solver" else method
     if node_loads is None or not np.any(node_loads):
-        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol)
+        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol, method=how)
     original = model.node_f_const.numpy().copy()  # numpy() may be a view (CPU)
     try:
         model.node_f_const.assign((original + np.asarray(node_loads)).astype(np.float32))
-        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol)
+        return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol, method=how)
     finally:
         model.node_f_const.assign(original)
 
 
 def _self_weight(solver, state, control, tol, method="auto"):
-    """Track displacement under its self-weight only [m] (host copy, [N, 3]); leaves ``state``
-    untouched."""
+    """Track displacement under its self-weight only [m] (host copy, [N, 3]) and the solve's
+    report (None without gravity); leaves ``state`` untouched."""
     if not np.any(np.asarray(control.gravity)):
-        return np.zeros((solver.model.node_count, 3))
+        return np.zeros((solver.model.node_count, 3)), None
     tmp = solver.model.state(track_energy=False)
-    solve_static_with_loads(solver, state, tmp, control, None, tol=tol, method=method)
-    return tmp.displacement()
+    info = solve_static_with_loads(solver, state, tmp, control, None, tol=tol, method=method)
+    return tmp.displacement(), info
 
 
 def _reset_track(state, u):
@@ -567,15 +569,16 @@ class VehicleCoupling:
 
         The first explicit step then sees the same contact forces (compressions exact up to the
         float32 rounding of u) and the same track loads as the static solve: the run starts in
-        equilibrium. Returns {iterations, loads, rail_z, delta, solves}."""
+        equilibrium. Returns {iterations, loads, rail_z, delta, solves} (``solves``: the static
+        solves' reports, the self-weight's first)."""
         model = solver.model
-        u_g = _self_weight(solver, state, control, tol, static_method)
+        u_g, weight_solve = _self_weight(solver, state, control, tol, static_method)
         self.node_u_reference = u_g
         s = self.system
         loads = self.static_loads.copy()
         tmp = model.state(track_energy=False)
         _reset_track(state, u_g)
-        solves = []
+        solves = [weight_solve] if weight_solve is not None else []
         for it in range(1, max_iterations + 1):
             extra = self.rail_loads(loads, model.node_count)
             solves.append(solve_static_with_loads(solver, state, tmp, control, extra, tol=tol,
@@ -676,7 +679,7 @@ class MovingLoad:
         (at rest, counters cleared); the self-weight-only field is :attr:`node_u_reference`.
         ``state.time`` must be 0 (the load's clock)."""
         model = solver.model
-        self.node_u_reference = _self_weight(solver, state, control, tol, static_method)
+        self.node_u_reference = _self_weight(solver, state, control, tol, static_method)[0]
         tmp = model.state(track_energy=False)
         _reset_track(state, self.node_u_reference)
         info = solve_static_with_loads(solver, state, tmp, control,

@@ -455,6 +455,9 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "ms_per_step": 1e3 * loop["wall_s"] / max(1, loop["steps_done"] - start_step),
         "energy": energy, "hourglass_to_internal": energy.get("hourglass_to_internal"),
         "preload_wheel_loads_kN": [float(x) / 1e3 for x in np.atleast_1d(pre.get("loads", []))],
+        # each static solve of the preload (self-weight first): method, iterations and the
+        # residual reached (CG: relative residual norm against its tolerance)
+        "preload_solves": [{k: v for k, v in s.items()} for s in pre.get("solves", []) if isinstance(s, dict)],
         "case": case.to_toml_dict(),
     }
     write_summary(out, summary)

@@ -32,6 +32,9 @@ HOURGLASS_MODES = {
 #: (benchmarks/NOTES.md §9); a speed setting, results do not depend on it.
 ELEMENT_BLOCK_DIM = 128
 
+#: Ways the element forces reach the nodes (:attr:`SolverConfig.force_assembly`).
+FORCE_ASSEMBLY_MODES = ("gather", "atomic")
+
 
 @dataclass(frozen=True, kw_only=True)
 class SolverConfig:
@@ -45,6 +48,12 @@ class SolverConfig:
         safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
         element_block_dim: CUDA threads per block of the element-force kernel, a multiple of 32 in
             [32, 1024] (default :data:`ELEMENT_BLOCK_DIM`).
+        force_assembly: how the element forces reach the nodes: ``"gather"`` (default) writes
+            them per element corner and the integrator sums each node's corners in a fixed order,
+            so results are bit-identical run to run on every device; ``"atomic"`` adds them to the
+            nodal force buffer with atomics, which moves fewer bytes but makes GPU results vary
+            in the last float32 bits from run to run (the order of the additions varies). The CPU
+            runs serially, so both are reproducible there.
     """
 
     hourglass: str = "stiffness"
@@ -52,6 +61,7 @@ class SolverConfig:
     bulk_quadratic: float = 1.2
     safety_factor: float = 0.9
     element_block_dim: int = ELEMENT_BLOCK_DIM
+    force_assembly: str = "gather"
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -65,6 +75,8 @@ class SolverConfig:
         b = self.element_block_dim
         if not (isinstance(b, int) and 32 <= b <= 1024 and b % 32 == 0):
             raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
+        if self.force_assembly not in FORCE_ASSEMBLY_MODES:
+            raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -293,11 +305,15 @@ class ExplicitSolver:
         # scratch, allocated once
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
-        self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
         _empty(model, (0, 8), wp.vec3)
         _empty(model, 0, float)
-        self._hex_force_flat = self.hex_force.flatten()
+        if self.config.force_assembly == "gather":
+            self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
+            self._hex_force_flat = self.hex_force.flatten()
+        else:  # atomics into node_f: no corner buffer
+            self.hex_force = None
+            self._hex_force_flat = _empty(model, 0, wp.vec3)
         self._empty_vec2 = _empty(model, 0, wp.vec2)
         self._empty_vec3d = _empty(model, 0, wp.vec3d)
         self._empty_vec2d = _empty(model, 0, wp.vec2d)
