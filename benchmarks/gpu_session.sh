@@ -18,6 +18,9 @@
 #   preload preload_check.py (device CG against the host's float64 CG) on $PRELOAD_CASES
 #           (default "coarse:full paper:full")
 #   coarse_full  the coarse case full width (its CPU run: CA mortar acceleration 0.391 g)
+#   coarse_full_direct  the same with run.preload_method = direct (the CPU's exact preload)
+#   fine2   a uniform 2x refinement of the fine preset (half model, ~2.1M hexahedra) with
+#           mesh.subgrade_grading = $GRADING: the fourth level of the convergence study
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -54,6 +57,13 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --out $OUT/preload_${pc%%:*}_${pc##*:}_cuda0.json 2>&1 | cut -c1-600 | grep -vE "^\{|^ "
          done ;;
     coarse_full) run_case coarse_full 60 --preset coarse --width full ;;
+    coarse_full_direct) run_case coarse_full_direct 120 --preset coarse --width full --set run.preload_method=direct ;;
+    fine2) run_case fine2_half_graded 520 --preset fine --width half --set mesh.subgrade_grading=${GRADING:-1.3} \
+             --set mesh.rail_cells_per_fastener=24 --set mesh.rail_web_cells=8 --set mesh.track_cells_per_fastener=8 \
+             --set mesh.slab_dy_m=0.0625 --set mesh.base_dy_m=0.075 --set mesh.subgrade_dy_m=0.3125 \
+             --set mesh.patch_y_cells=8 --set mesh.boss_radial_cells=4 --set mesh.notch_radial_cells=4 \
+             --set mesh.slab_cells_z=8 --set mesh.ca_cells_z=4 --set mesh.base_cells_z=8 --set mesh.surface_cells_z=4 \
+             --set mesh.bottom_cells_z=8 --set mesh.body_cells_z=12 ;;
     paper_half) run_case paper_half 70 --preset paper --width half ;;
     fine) run_case fine_half 150 --preset fine --width half ;;
     tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda" -p no:cacheprovider \

@@ -48,6 +48,11 @@ class Case:
         force_assembly: "gather" (default: element forces summed per node in a fixed order,
             bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
+        preload_method: how the gravity preload's static solves are done: "auto" (default: on a
+            CPU the direct sparse LU up to ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a
+            GPU the device CG), "cg" (the device's float32 CG), "host" (CG with float64 vector
+            algebra on the host, the operator on the device) or "direct" (sparse LU on the host,
+            exact; memory grows fast with the model).
         device: Warp device ("cpu", "cuda", "cuda:0").
         record_every: history sampling interval in steps, ≥ 1.
         checkpoint_every: checkpoint interval [s] of wall time, ≥ 0 (0: no checkpoints).
@@ -80,6 +85,7 @@ class Case:
     hourglass: str = "enhanced"
     safety_factor: float = 0.9
     force_assembly: str = "gather"
+    preload_method: str = "auto"
     device: str = "cpu"
     record_every: int = 10
     checkpoint_every: float = 60.0
@@ -118,6 +124,8 @@ class Case:
             bad("solver.hourglass", self.hourglass, "stiffness | viscous | enhanced")
         if not (0 < self.safety_factor <= 1):
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
+        if self.preload_method not in ("auto", "cg", "host", "direct"):
+            bad("run.preload_method", self.preload_method, "auto | cg | host | direct")
         if self.force_assembly not in ("gather", "atomic"):
             bad("solver.force_assembly", self.force_assembly, "gather | atomic")
         if self.record_every < 1:
@@ -186,6 +194,7 @@ _KEYS = [
     ("run", "usd", "usd", _ident, bool),
     ("run", "usd_scale", "usd_scale", _ident, float),
     ("run", "cuda_graph", "cuda_graph", _ident, bool),
+    ("run", "preload_method", "preload_method", _ident, str),
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
     ("solver", "force_assembly", "force_assembly", _ident, str),

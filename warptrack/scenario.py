@@ -171,7 +171,7 @@ def preload(sc: Scenario, state) -> dict:
     The wheelsets start with the vertical velocity v·r'(x) of the profile under them, so that at
     t = 0 they already follow the rail top instead of striking its slope (no start-up shock)."""
     veh = sc.vehicle
-    info = veh.preload(sc.solver, state, sc.control)
+    info = veh.preload(sc.solver, state, sc.control, static_method=sc.case.preload_method)
     veh.set_speed(sc.case.speed)
     x = veh.wheel_x()
     h = 0.01
