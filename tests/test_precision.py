@@ -81,3 +81,28 @@ def test_preloaded_track_stays_at_rest(device, three_slab_track):
         a, b = b, a
     e = solver.energies(a)
     assert e["kinetic"] < REST_KINETIC_TO_STRAIN * e["strain"]
+
+
+def test_cg_preload_is_at_rest(device, three_slab_track):
+    """The same release after the CG static solve that a GPU run's preload uses (float32 CG,
+    then mixed-precision refinement, ``ExplicitSolver._refine_cg``): the track must stay at rest
+    as after the exact solve. Without the refinement, a CG solve to 1e-7 left 9e-8 U of kinetic
+    energy on an H200 (benchmarks/RESULTS.md), and the full-width coarse case rang at 1.1 g of
+    CA mortar acceleration against 0.39 g (benchmarks/NOTES.md §11). Same bound as above."""
+    if not device.startswith("cuda"):
+        pytest.skip("Warp's CG costs ~30 ms per dot product on the CPU (this solve: 4.6 min), and "
+                    "CPU runs preload with the direct or host solve; run once here on the CPU: "
+                    "4.5e-15 U with the refinement (NOTES.md §11)")
+    model = three_slab_track(device)
+    solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
+    ctl = Control(gravity=(0.0, 0.0, -9.81))
+    a, b = model.state(), model.state()
+    info = solver.solve_static(a, b, ctl, method="cg")
+    assert info["method"] == "cg" and info["refinements"] >= 1
+    a.assign(b)
+    dt = solver.stable_dt()
+    for _ in range(1000):
+        solver.step(a, b, ctl, dt)
+        a, b = b, a
+    e = solver.energies(a)
+    assert e["kinetic"] < REST_KINETIC_TO_STRAIN * e["strain"]

@@ -253,6 +253,14 @@ def element_stable_dt(model: Model) -> float:
     return float(2.0 / omega.max())
 
 
+CG_REFINEMENTS = 4
+"""Most refinement rounds of a CG static solve (:meth:`ExplicitSolver.solve_static`): each solves
+for the correction of the float64 displacement from its true residual."""
+
+CG_REFINEMENT_TOL = 1e-3
+"""Relative tolerance of each refinement round's CG: it only has to shrink a residual that is
+already small; three orders per round reach the outer tolerance in one or two rounds."""
+
 DIRECT_MAX_DOFS = 300_000
 """Largest model (3 × nodes) that :meth:`ExplicitSolver.solve_static` factorises directly on a CPU
 device with ``method="auto"``. Measured with SuperLU (COLAMD) on a 24 GB workstation: the paper
@@ -466,10 +474,10 @@ class ExplicitSolver:
         hg = self.hourglass_coefficients(False)
         inc_scale = 1.0
 
-        def internal(u, du, prony_in, prony_out, out):
+        def internal(u, du, prony_in, prony_out, out, u_lo=None):
             eval_hex8_forces(model, hg_mode, hg, u, du, prony_in, self._empty_vec3d, dt, inc_scale,
                              0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
-                             self._empty_vec6, out)
+                             self._empty_vec6, out, node_u_lo=u_lo)
             eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3,
                                   self._empty_vec2d, out)
             eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
@@ -501,16 +509,74 @@ class ExplicitSolver:
             iters, resid, atol = 1, 0.0, 0.0
         else:
             iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
-            wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]], outputs=[state_out.node_u],
-                      device=d)
-            state_out.node_u_lo.zero_()
+            refinements = None
+            if math.isinf(dt):
+                iters, resid, refinements = self._refine_cg(wpl, matvec, internal, s, N, state_in,
+                                                            state_out, tol, maxiter, iters)
+            else:
+                wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]],
+                          outputs=[state_out.node_u], device=d)
+                state_out.node_u_lo.zero_()
         # new state: u + du, Prony history updated over the increment
         state_out.node_v.zero_()
         if model.prony_history_count:
             s["Ax"].zero_()
             internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
         self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
-        return {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol), "method": method}
+        out = {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol), "method": method}
+        if method == "cg" and refinements is not None:
+            out["refinements"] = refinements
+        return out
+
+    def _internal_force_host(self, internal, s, u, u_lo=None) -> np.ndarray:
+        """Σ of the internal forces at displacement ``u`` (+ remainder ``u_lo`` if given, as the
+        explicit step reads it), at rest, fully relaxed [N] (host copy, float64)."""
+        s["Ax"].zero_()
+        internal(u, self._zero_nodes, self._zero_prony, self._scratch_prony, s["Ax"], u_lo=u_lo)
+        return s["Ax"].numpy().astype(np.float64)
+
+    def _refine_cg(self, wpl, matvec, internal, s, N, state_in, state_out, tol, maxiter, iters):
+        """Mixed-precision iterative refinement of a fully relaxed (dt = inf) CG solve.
+
+        The float32 CG's solution carries rounding noise of ~1e-7 of u, and the stiff, light rail
+        cells turn that noise into nodal forces of the order of their own weight: released, such
+        an "equilibrium" rings (1.1 g of CA mortar acceleration in the coarse full-width case
+        against 0.39 g after the exact solve; benchmarks/NOTES.md §11). So u is kept in float64
+        (float32 + remainder, as the explicit step reads it); the true residual is evaluated
+        from it with the step's kernels, and the correction solved again by CG (to
+        :data:`CG_REFINEMENT_TOL` of that residual), at most :data:`CG_REFINEMENTS` times, until
+        the true residual is within ``tol`` of the right-hand side. Writes ``state_out.node_u``
+        and ``node_u_lo``, leaves the total increment in ``s["du"]``; returns (CG iterations in
+        all, true residual norm [N], refinement rounds). A round that does not halve the residual
+        ends the refinement (the float32 force evaluation's own rounding is then the floor), and
+        one that made it larger is taken back."""
+        free = self.model.host["node_free"]
+        rhs = s["rhs"].numpy().astype(np.float64)
+        b_norm = float(np.linalg.norm(rhs))
+        f_ext = rhs - self._internal_force_host(internal, s, state_in.node_u)  # as the rhs was formed
+        u_in = state_in.displacement()
+        u64 = u_in + s["du"].numpy().astype(np.float64)
+        rounds, last = 0, math.inf
+        while True:
+            state_out.set_displacement(u64)
+            r = (f_ext + self._internal_force_host(internal, s, state_out.node_u, state_out.node_u_lo)) * free
+            resid = float(np.linalg.norm(r))
+            # stop at the tolerance, after the last round, or when a round no longer halves the
+            # residual (the float32 force evaluation's own rounding floor)
+            if resid > last:  # the last correction made it worse: take it back
+                u64, resid = u_prev, last
+                state_out.set_displacement(u64)
+                break
+            if resid <= tol * b_norm or rounds >= CG_REFINEMENTS or resid > 0.5 * last:
+                break
+            last, u_prev = resid, u64
+            s["rhs"].assign(r.astype(np.float32))
+            it, _, _ = self._cg_solve(wpl, matvec, s, N, CG_REFINEMENT_TOL, maxiter)
+            iters += int(it)
+            u64 = u64 + s["du"].numpy().astype(np.float64)
+            rounds += 1
+        s["du"].assign((u64 - u_in).astype(np.float32))
+        return iters, resid, rounds
 
     def _direct_solve(self, rhs: np.ndarray, dt: float) -> np.ndarray:
         from scipy.sparse.linalg import splu
