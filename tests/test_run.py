@@ -60,6 +60,11 @@ def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
     half = json.loads((run_dir / "summary.json").read_text())
     assert full["status"] == "completed" and full["elements"] == 2 * half["elements"]
     assert math.isclose(full["wheel_rail_force_kN"], half["wheel_rail_force_kN"], rel_tol=FULL_HALF_WHEEL_TOL)
+    # the preload splits every wheelset's load equally between the rails, as the half model
+    # carries it (VehicleCoupling.symmetric_rails; the split by rail heights amplifies rounding)
+    loads_full = np.sort(full["preload_wheel_loads_kN"])
+    loads_half = np.sort(np.repeat(half["preload_wheel_loads_kN"], 2))
+    np.testing.assert_allclose(loads_full, loads_half, rtol=FULL_HALF_WHEEL_TOL)
 
 
 def test_case_toml_reproduces_the_case(run_dir):

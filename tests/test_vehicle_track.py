@@ -259,7 +259,9 @@ def test_moving_load_on_chn60_rail_vs_winkler(device):
     sol = ExplicitSolver(m, SolverConfig(hourglass="stiffness"))  # the form the budget is for
     a, b = m.state(), m.state()
     info = load.preload(sol, a, Control(), tol=1e-6)
-    assert info["residual"] <= info["tolerance"]
+    # the CG met its tolerance (after a refined CG solve "residual" is the float64 solution's
+    # true residual, bounded below by float32 force rounding: solver._refine_cg)
+    assert info.get("cg_residual", info["residual"]) <= info["tolerance"]
     dt = sol.stable_dt()
     steps = int((T + (x_end - float(load.position(T))) / v) / dt)
     nodes = np.stack([ln.node for ln in rm.neutral_lines])

@@ -301,6 +301,16 @@ def _self_weight(solver, state, control, tol, method="auto"):
     return tmp.displacement(), info
 
 
+def _wheelset_mean(rail_z, wheel_dof) -> np.ndarray:
+    """Each contact's rail height replaced by the mean over the contacts of its wheel DOF [m]."""
+    rail_z = np.asarray(rail_z, dtype=float)
+    dof = np.asarray(wheel_dof)
+    out = rail_z.copy()
+    for d in np.unique(dof):
+        out[dof == d] = rail_z[dof == d].mean()
+    return out
+
+
 def _reset_track(state, u):
     """Put the track of ``state`` at rest at displacement ``u`` [m] with cleared histories."""
     state.set_displacement(u)
@@ -360,7 +370,8 @@ class VehicleCoupling:
 
     def __init__(self, vehicle, rails, profiles=None, *, speed: float = 0.0, x_lead: float = 0.0,
                  tangent_dir=(1.0, 0.0, 0.0), friction: float | None = None,
-                 patch_length: float = 0.0, name: str = "vehicle", device="cpu"):
+                 patch_length: float = 0.0, name: str = "vehicle", device="cpu",
+                 symmetric_rails: bool | None = None):
         system = vehicle_system(vehicle) if isinstance(vehicle, VehicleParams) else vehicle
         self.system_original = system
         self.system = pad_to_device_dofs(system)
@@ -383,6 +394,13 @@ class VehicleCoupling:
             self.table = (span[0], span[1] - span[0], np.zeros((len(rails), 2)))
         else:
             self.table = irregularity_table(profiles, rail_count=len(rails))
+        if symmetric_rails is None:  # the same profile under every rail (or none)
+            vals = self.table[2]
+            symmetric_rails = len(rails) > 1 and all(np.array_equal(vals[0], v) for v in vals[1:])
+        #: the rails are mirror images (same profile; the track mirror-symmetric about its centre
+        #: line, as the builder's full-width model is): the preload then splits each wheelset's
+        #: load equally (see :meth:`preload`)
+        self.symmetric_rails = bool(symmetric_rails)
         self.x_lead = float(x_lead)
         s, d = self.system, self.device
 
@@ -567,6 +585,16 @@ class VehicleCoupling:
            rail heights, so it stops after one solve; otherwise until the loads change by less
            than ``load_rtol`` (relative).
 
+           A wheelset (one heave DOF) on two rails is statically indeterminate: its load splits
+           by the two rail heights, through the Hertz springs, which are ~30× stiffer than the
+           track under a wheel. Iterating loads → track → heights therefore amplifies any
+           left–right difference ~30× per round (measured: 60/82 kN after 6 rounds of exact
+           solves, 31/111 kN after float32 CG ones, for 71/71 kN), and the run started with
+           the wrong split rings (wheel–rail force +13 %). With :attr:`symmetric_rails` the
+           problem is mirror-symmetric, its solution splits every wheelset's load equally, and
+           the heights are taken as their mean per wheelset, which is that solution's
+           (left–right differences are rounding).
+
         The first explicit step then sees the same contact forces (compressions exact up to the
         float32 rounding of u) and the same track loads as the static solve: the run starts in
         equilibrium. Returns {iterations, loads, rail_z, delta, solves} (``solves``: the static
@@ -585,6 +613,8 @@ class VehicleCoupling:
                                                   method=static_method))
             u = tmp.displacement()
             rail_z = self.rail_height(u)
+            if self.symmetric_rails:
+                rail_z = _wheelset_mean(rail_z, s.wheel_dof)
             q, new_loads = static_on_rail(s, rail_z)
             change = np.max(np.abs(new_loads - loads)) / np.max(loads)
             loads = new_loads

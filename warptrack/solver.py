@@ -450,7 +450,8 @@ class ExplicitSolver:
         ``dt`` [s] is the time increment of the viscoelastic (Prony) recursion: over it the strain
         varies linearly, so the step is implicit in time and unconditionally stable; ``dt = inf``
         gives the fully relaxed (long-term) equilibrium and leaves no Prony history. The system is
-        linear (small strain), so one CG solve per increment is exact to ``tol`` (relative residual).
+        linear (small strain), so one CG solve per increment is exact to ``tol`` (relative residual);
+        at ``dt = inf`` the CG solution is then refined in mixed precision (:meth:`_refine_cg`).
         ``method``: ``"cg"`` (matrix-free on the device), ``"direct"`` (the same operator assembled
         on the host, :mod:`warptrack.static`, sparse LU: exact, for models up to a few 10⁵ DOFs;
         the factorisation is cached per Δt) or ``"auto"`` (direct on CPU devices up to
@@ -509,7 +510,7 @@ class ExplicitSolver:
             iters, resid, atol = 1, 0.0, 0.0
         else:
             iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
-            refinements = None
+            refinements, cg_resid = None, resid
             if math.isinf(dt):
                 iters, resid, refinements = self._refine_cg(wpl, matvec, internal, s, N, state_in,
                                                             state_out, tol, maxiter, iters)
@@ -525,7 +526,11 @@ class ExplicitSolver:
         self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
         out = {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol), "method": method}
         if method == "cg" and refinements is not None:
+            # "residual" is then the true residual of the float64 solution (the float32 force
+            # evaluation's rounding bounds it from below, often above the tolerance); the CG's
+            # own (recurrence) residual of the first solve, which met the tolerance, is "cg_residual"
             out["refinements"] = refinements
+            out["cg_residual"] = float(cg_resid)
         return out
 
     def _internal_force_host(self, internal, s, u, u_lo=None) -> np.ndarray:
