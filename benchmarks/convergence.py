@@ -5,7 +5,8 @@
 
 For each Table 8 quantity the record lists the value per preset (in the order given, coarsest
 first), the change from one preset to the next (absolute and relative) and whether the changes
-shrink. The runs must be the same case apart from ``track.preset`` (checked from case.toml).
+shrink. The runs must be the same case apart from the mesh (``track.preset`` and the ``mesh``
+overrides; checked from case.toml).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -27,8 +27,13 @@ NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", 
 
 
 def _case_without_preset(run: Path) -> dict:
-    case = tomllib.loads((run / "case.toml").read_text())
+    from warptrack.case import load_case
+
+    # resolved through the case loader, so that keys added since a run (at their defaults)
+    # compare equal
+    case = load_case(run / "case.toml").to_toml_dict()
     case.get("track", {}).pop("preset", None)
+    case.pop("mesh", None)  # the mesh is what is compared
     for section, keys in NOT_PHYSICS.items():
         for k in keys:
             case.get(section, {}).pop(k, None)
