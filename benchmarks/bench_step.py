@@ -60,12 +60,19 @@ def element_bytes(model, assembly: str = "gather") -> int:
     """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
     Prony offset read (40 B) and, with ``assembly="gather"``, 8 corner forces written (96 B);
     per node u, its remainder and v read once (36 B); Prony histories read and written (2 × 24 B
-    per term); the per-class data (a few hundred classes) stays in cache and is not counted.
+    per used slot, :func:`prony_slots_used`); the per-class data (a few hundred classes) stays in cache and is not counted.
     With ``"atomic"`` the forces are added to the nodal buffer in the L2 cache; that buffer's
     DRAM traffic is the integrator's (it reads and clears it)."""
     M, N = model.hex_count, model.node_count
     corner = 96 if assembly == "gather" else 0
-    return M * (40 + corner) + N * 36 + model.prony_history_count * 24 * 2
+    return M * (40 + corner) + N * 36 + prony_slots_used(model) * 24 * 2
+
+
+def prony_slots_used(model) -> int:
+    """History slots the element pass touches: 3 per Prony term of each element's material (the
+    slot-major array has room for the largest term count; shorter materials leave slots unused)."""
+    terms = np.array([len(getattr(m, "prony_g", ()) or ()) for m in model.materials], dtype=np.int64)
+    return int(3 * terms[np.asarray(model.mesh.hex_material)].sum())
 
 
 def step_bytes(model, assembly: str = "gather") -> int:

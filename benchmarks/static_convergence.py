@@ -39,6 +39,22 @@ DEFAULT_VARIANTS = ["coarse", "paper", "paper+rail", "paper+track_z", "paper+tra
                     "paper+subgrade4"]
 
 
+def _field_value(variant: str, key: str, text: str):
+    """``text`` as a value of MeshPreset field ``key`` by its declared type: int, float, or
+    ``none`` for an optional field (e.g. ``patch_extent_y=none``: up to the fastener line)."""
+    from warptrack.track.mesh import MeshPreset
+
+    kind = str({f.name: f.type for f in dataclasses.fields(MeshPreset)}[key])
+    try:
+        if text.strip().lower() == "none":
+            if "None" not in kind:
+                raise ValueError("not optional")
+            return None
+        return int(text) if kind == "int" else float(text)
+    except ValueError as exc:
+        raise SystemExit(f"variant {variant!r}: {key} = {text!r} is not a valid {kind} ({exc})") from None
+
+
 def preset_for(variant: str):
     """The :class:`MeshPreset` of a variant name."""
     from warptrack.track.mesh import PRESETS, REFINEMENT_GROUPS, refine_preset
@@ -59,7 +75,7 @@ def preset_for(variant: str):
         key, _, value = item.partition("=")
         if not hasattr(preset, key) or key == "name":
             raise SystemExit(f"variant {variant!r}: {key!r} is not a MeshPreset field")
-        fields[key] = type(getattr(preset, key))(value)
+        fields[key] = _field_value(variant, key, value)
     return dataclasses.replace(preset, name="@".join([variant, *sets]), **fields)
 
 

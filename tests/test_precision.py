@@ -64,16 +64,14 @@ def three_slab_track():
     return build
 
 
-def test_preloaded_track_stays_at_rest(device, three_slab_track):
-    """The coarse 3-slab track under self-weight, solved statically and released: nothing may
-    move (static equilibrium). The rail's 11 mm steel cells ride on a ~1 mm settlement; summing
-    their strains from absolute float32 displacements rounds that translation into stress noise
-    that pumps energy into the rail (the failure this guards against)."""
-    model = three_slab_track(device)
+def _released_at_rest(model, method: str) -> dict:
+    """Solve the track's self-weight statically with ``method``, release it for 1000 steps and
+    check that it stays at rest (kinetic energy below REST_KINETIC_TO_STRAIN of the strain
+    energy); returns the static solve's report."""
     solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
     ctl = Control(gravity=(0.0, 0.0, -9.81))
     a, b = model.state(), model.state()
-    solver.solve_static(a, b, ctl, method="direct")  # exact on every device (CG stops at 1e-7)
+    info = solver.solve_static(a, b, ctl, method=method)
     a.assign(b)
     dt = solver.stable_dt()
     for _ in range(1000):
@@ -81,28 +79,28 @@ def test_preloaded_track_stays_at_rest(device, three_slab_track):
         a, b = b, a
     e = solver.energies(a)
     assert e["kinetic"] < REST_KINETIC_TO_STRAIN * e["strain"]
+    return info
+
+
+def test_preloaded_track_stays_at_rest(device, three_slab_track):
+    """The coarse 3-slab track under self-weight, solved statically and released: nothing may
+    move (static equilibrium). The rail's 11 mm steel cells ride on a ~1 mm settlement; summing
+    their strains from absolute float32 displacements rounds that translation into stress noise
+    that pumps energy into the rail (the failure this guards against). The direct solve is exact
+    on every device."""
+    _released_at_rest(three_slab_track(device), "direct")
 
 
 def test_cg_preload_is_at_rest(device, three_slab_track):
     """The same release after the CG static solve that a GPU run's preload uses (float32 CG,
     then mixed-precision refinement, ``ExplicitSolver._refine_cg``): the track must stay at rest
-    as after the exact solve. Without the refinement, a CG solve to 1e-7 left 9e-8 U of kinetic
-    energy on an H200 (benchmarks/RESULTS.md), and the full-width coarse case rang at 1.1 g of
-    CA mortar acceleration against 0.39 g (benchmarks/NOTES.md §11). Same bound as above."""
+    as after the exact solve. Without the refinement the same CG solve left 8.8e-8 U of kinetic
+    energy on the CPU (9e-8 U on an H200, benchmarks/RESULTS.md), and the full-width coarse case
+    rang at 1.1 g of CA mortar acceleration against 0.39 g (benchmarks/NOTES.md §11). Same bound
+    as above."""
     if not device.startswith("cuda"):
         pytest.skip("Warp's CG costs ~30 ms per dot product on the CPU (this solve: 4.6 min), and "
                     "CPU runs preload with the direct or host solve; run once here on the CPU: "
                     "4.5e-15 U with the refinement (NOTES.md §11)")
-    model = three_slab_track(device)
-    solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
-    ctl = Control(gravity=(0.0, 0.0, -9.81))
-    a, b = model.state(), model.state()
-    info = solver.solve_static(a, b, ctl, method="cg")
+    info = _released_at_rest(three_slab_track(device), "cg")
     assert info["method"] == "cg" and info["refinements"] >= 1
-    a.assign(b)
-    dt = solver.stable_dt()
-    for _ in range(1000):
-        solver.step(a, b, ctl, dt)
-        a, b = b, a
-    e = solver.energies(a)
-    assert e["kinetic"] < REST_KINETIC_TO_STRAIN * e["strain"]

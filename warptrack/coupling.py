@@ -182,7 +182,7 @@ def _line_arrays(lines, device):
             wp.array(start.astype(np.int32), dtype=wp.int32, device=device))
 
 
-def _scatter_line_load(loads, line: RailTopLine, x, force):
+def scatter_line_load(loads, line: RailTopLine, x, force):
     """Add ``force`` [N] (vec3) at ``x`` [m] onto ``loads`` [N, 3] with the line's linear weights
     (nothing beyond the line's ends)."""
     a, b, w, inside = line.weights([x])
@@ -700,7 +700,7 @@ class MovingLoad:
         out = np.zeros((node_count, 3))
         x = float(self.position(t))
         for ln, w in zip(self.lines, self.weights):
-            _scatter_line_load(out, ln, x, w * self.force)
+            scatter_line_load(out, ln, x, w * self.force)
         return out
 
     def preload(self, solver, state, control, *, tol: float = 1e-7,

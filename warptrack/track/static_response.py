@@ -52,7 +52,7 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
         held along x only, so the fasteners carry all of it).
     """
-    from ..coupling import RailTopLine, _scatter_line_load
+    from ..coupling import RailTopLine, scatter_line_load
     from ..static import assemble_stiffness, prony_factor, solve_direct
     from ..vehicle import PAPER_VEHICLE, static_wheel_loads
     from .geometry import TrackGeometry
@@ -82,7 +82,7 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     for j, offsets in enumerate(load_cases.values()):
         loads = np.zeros((N, 3))
         for dx in offsets:
-            _scatter_line_load(loads, rail, probe.x + float(dx), (0.0, 0.0, -wheel_load))
+            scatter_line_load(loads, rail, probe.x + float(dx), (0.0, 0.0, -wheel_load))
         rhs[:, j] = loads.ravel()
     t1 = time.perf_counter()
     K = assemble_stiffness(model, hourglass, prony_dt)
