@@ -7,7 +7,8 @@ solved twice on the chosen device:
   float32 vectors on the device; what a CUDA run uses);
 - ``direct``: the same operator assembled on the host, sparse LU (exact; memory-hungry);
 - ``host``: :func:`warptrack.coupling.host_static_solve`, the same CG with float64 vector algebra
-  on the host and the operator on the device's kernels (what a CPU run uses).
+  on the host and the operator on the device's kernels (what a CPU run uses for models without
+  Prony materials or above ``solver.DIRECT_MAX_DOFS``).
 
 Each preloaded state is released for ``--steps`` explicit steps with the vehicle standing
 (speed 0). A state in equilibrium stays at rest, so the largest CA mortar node speed and the

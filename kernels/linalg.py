@@ -28,6 +28,17 @@ def add_external_forces(mass: wp.array(dtype=float), free: wp.array(dtype=wp.vec
 
 
 @wp.kernel
-def add_vectors(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
+def add_increment(
+    u: wp.array(dtype=wp.vec3),
+    u_lo: wp.array(dtype=wp.vec3),
+    du: wp.array(dtype=wp.vec3),
+    u_out: wp.array(dtype=wp.vec3),
+    u_lo_out: wp.array(dtype=wp.vec3),
+):
+    """u + du in float64 [m], written back as float32 part and remainder (as the integrator keeps
+    displacements), so the remainder of ``u`` is not lost."""
     i = wp.tid()
-    out[i] = a[i] + b[i]
+    s = wp.vec3d(u[i]) + wp.vec3d(u_lo[i]) + wp.vec3d(du[i])
+    hi = wp.vec3(s)
+    u_out[i] = hi
+    u_lo_out[i] = wp.vec3(s - wp.vec3d(hi))

@@ -64,14 +64,20 @@ def three_slab_track():
     return build
 
 
-def _released_at_rest(model, method: str) -> dict:
+def _released_at_rest(model, method: str, restart: bool = False) -> dict:
     """Solve the track's self-weight statically with ``method``, release it for 1000 steps and
     check that it stays at rest (kinetic energy below REST_KINETIC_TO_STRAIN of the strain
-    energy); returns the static solve's report."""
+    energy); returns the static solve's report. ``restart``: solve a second time, starting from
+    the first solution, whose displacement has a float32 remainder (as the preload's wheel-load
+    solves start from the self-weight state)."""
     solver = ExplicitSolver(model, SolverConfig(hourglass="enhanced"))
     ctl = Control(gravity=(0.0, 0.0, -9.81))
     a, b = model.state(), model.state()
     info = solver.solve_static(a, b, ctl, method=method)
+    if restart:
+        assert np.any(b.node_u_lo.numpy() != 0.0)
+        a.assign(b)
+        info = solver.solve_static(a, b, ctl, method=method)
     a.assign(b)
     dt = solver.stable_dt()
     for _ in range(1000):
@@ -89,6 +95,15 @@ def test_preloaded_track_stays_at_rest(device, three_slab_track):
     that pumps energy into the rail (the failure this guards against). The direct solve is exact
     on every device."""
     _released_at_rest(three_slab_track(device), "direct")
+
+
+def test_static_solve_from_a_displaced_state_is_at_rest(device, three_slab_track):
+    """A static solve that starts from a displaced state (here: from its own solution) must take
+    that state's float32 remainder into its residual. The direct solve once formed the
+    right-hand side from the float32 part only and then added its increment to the full
+    displacement, so it returned the solution plus the remainder (~5e-10 m): released, that
+    track kept 7.5e-12 U of kinetic energy, above the bound (found in review, NOTES.md §11)."""
+    _released_at_rest(three_slab_track(device), "direct", restart=True)
 
 
 def test_cg_preload_is_at_rest(device, three_slab_track):

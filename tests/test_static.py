@@ -83,3 +83,27 @@ def test_direct_and_cg_agree(device):
     solver.solve_static(s0, s1, Control(), method="cg", tol=1e-8)
     w_cg = s1.node_u.numpy()[tip, 2].mean()
     np.testing.assert_allclose(w_direct, w_cg, rtol=CG_AGREEMENT_TOL)
+
+
+REFINEMENT_GAIN = 10.0
+"""Least reduction of the true residual that the mixed-precision refinement must bring [-]. On
+this cantilever it measured 41× (2.49 → 0.061 N); the floor is the float32 force evaluation's
+rounding, which an unrefined float32 CG solution sits far above. 10 leaves a factor 4."""
+
+
+def test_cg_refinement_reduces_the_true_residual(device, monkeypatch):
+    """``solve_static(method="cg")`` at dt = inf refines the float32 CG solution in mixed
+    precision (``ExplicitSolver._refine_cg``). Its reported residual is the true one of the
+    float64 solution; with the refinement switched off (``CG_REFINEMENTS = 0``) the same solve
+    must end ≥ REFINEMENT_GAIN times higher, while the CG's own residual met the tolerance in
+    both."""
+    import warptrack.solver as solver_mod
+
+    model, solver, tip = V.cantilever((20, 2, 2), device)
+    s0, s1 = model.state(), model.state()
+    refined = solver.solve_static(s0, s1, Control(), method="cg", tol=1e-7)
+    monkeypatch.setattr(solver_mod, "CG_REFINEMENTS", 0)
+    plain = solver.solve_static(s0, s1, Control(), method="cg", tol=1e-7)
+    assert refined["refinements"] >= 1 and plain["refinements"] == 0
+    assert refined["cg_residual"] <= refined["tolerance"] and plain["cg_residual"] <= plain["tolerance"]
+    assert refined["residual"] * REFINEMENT_GAIN <= plain["residual"]

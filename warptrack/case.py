@@ -49,8 +49,9 @@ class Case:
             bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
-            CPU the direct sparse LU up to ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a
-            GPU the device CG), "cg" (the device's float32 CG), "host" (CG with float64 vector
+            CPU the direct sparse LU for a viscoelastic (Prony) model up to
+            ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
+            in mixed precision), "cg" (the device's float32 CG), "host" (CG with float64 vector
             algebra on the host, the operator on the device) or "direct" (sparse LU on the host,
             exact; memory grows fast with the model).
         device: Warp device ("cpu", "cuda", "cuda:0").

@@ -755,15 +755,16 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     out = wp.zeros(N, dtype=wp.vec3, device=d)
     free = model.host["node_free"]
 
-    def neg_internal(u_np=None, u_dev=None):
-        """Σ of the (negative) internal forces at u: −K u [N], masked to the free DOFs."""
+    def neg_internal(u_np=None, u_dev=None, u_lo=None):
+        """Σ of the (negative) internal forces at u: −K u [N], masked to the free DOFs; ``u_lo``
+        the float32 remainder of ``u_dev`` (a state's node_u_lo), as the explicit step reads it."""
         if u_dev is None:
             x_dev.assign(u_np.astype(np.float32))
             u_dev = x_dev
         out.zero_()
         solver_mod.eval_hex8_forces(model, hg_mode, hg, u_dev, zero, prony_in, empty["v3d"], math.inf,
                                     1.0, 0.0, 0.0, 0, prony_out, empty["v2"], empty["v3d"], empty["v6"],
-                                    out)
+                                    out, node_u_lo=u_lo)
         solver_mod.eval_connector_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v3"],
                                          empty["v2d"], out)
         solver_mod.eval_absorbing_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v2d"], out)
@@ -780,7 +781,8 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     if node_loads is not None:
         f_ext += np.asarray(node_loads)
     u0 = state_in.displacement()
-    r = (neg_internal(u_dev=state_in.node_u) + f_ext) * free
+    # the residual at u0 = float32 part + remainder (u0 is what the solution is added to)
+    r = (neg_internal(u_dev=state_in.node_u, u_lo=state_in.node_u_lo) + f_ext) * free
     dinv = solver._jacobi_inverse().numpy().astype(np.float64)
     b_norm = np.linalg.norm(r)
     atol = tol * max(b_norm, 1e-300)

@@ -456,7 +456,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "energy": energy, "hourglass_to_internal": energy.get("hourglass_to_internal"),
         "preload_wheel_loads_kN": [float(x) / 1e3 for x in np.atleast_1d(pre.get("loads", []))],
         # each static solve of the preload (self-weight first): method, iterations and the
-        # residual reached (CG: relative residual norm against its tolerance)
+        # residual norm reached [N] against the tolerance (tol × the right-hand side's norm)
         "preload_solves": [{k: v for k, v in s.items()} for s in pre.get("solves", []) if isinstance(s, dict)],
         "case": case.to_toml_dict(),
     }

@@ -492,7 +492,9 @@ class ExplicitSolver:
         # right-hand side: residual of the current state at the new time
         advance_time(model, state_in, 0.0 if math.isinf(dt) else dt, state_out)
         s["rhs"].zero_()
-        internal(state_in.node_u, self._zero_nodes, state_in.hex_prony, self._scratch_prony, s["rhs"])
+        # at u_in = float32 part + remainder: the solution is added to that (direct, refined CG)
+        internal(state_in.node_u, self._zero_nodes, state_in.hex_prony, self._scratch_prony, s["rhs"],
+                 u_lo=state_in.node_u_lo)
         self.node_f_ext.zero_()
         apply_nodal_loads(model, state_out.time, self.node_f_ext)
         wp.launch(k_linalg.add_external_forces, dim=N,
@@ -515,9 +517,8 @@ class ExplicitSolver:
                 iters, resid, refinements = self._refine_cg(wpl, matvec, internal, s, N, state_in,
                                                             state_out, tol, maxiter, iters)
             else:
-                wp.launch(k_linalg.add_vectors, dim=N, inputs=[state_in.node_u, s["du"]],
-                          outputs=[state_out.node_u], device=d)
-                state_out.node_u_lo.zero_()
+                wp.launch(k_linalg.add_increment, dim=N, inputs=[state_in.node_u, state_in.node_u_lo, s["du"]],
+                          outputs=[state_out.node_u, state_out.node_u_lo], device=d)
         # new state: u + du, Prony history updated over the increment
         state_out.node_v.zero_()
         if model.prony_history_count:
@@ -558,7 +559,7 @@ class ExplicitSolver:
         free = self.model.host["node_free"]
         rhs = s["rhs"].numpy().astype(np.float64)
         b_norm = float(np.linalg.norm(rhs))
-        f_ext = rhs - self._internal_force_host(internal, s, state_in.node_u)  # as the rhs was formed
+        f_ext = rhs - self._internal_force_host(internal, s, state_in.node_u, state_in.node_u_lo)
         u_in = state_in.displacement()
         u64 = u_in + s["du"].numpy().astype(np.float64)
         rounds, last = 0, math.inf
@@ -566,10 +567,14 @@ class ExplicitSolver:
             state_out.set_displacement(u64)
             r = (f_ext + self._internal_force_host(internal, s, state_out.node_u, state_out.node_u_lo)) * free
             resid = float(np.linalg.norm(r))
+            if not math.isfinite(resid):
+                raise FloatingPointError("solve_static: the CG solution's residual is not finite "
+                                         "(a singular or unconstrained model?)")
             # stop at the tolerance, after the last round, or when a round no longer halves the
             # residual (the float32 force evaluation's own rounding floor)
             if resid > last:  # the last correction made it worse: take it back
                 u64, resid = u_prev, last
+                rounds -= 1
                 state_out.set_displacement(u64)
                 break
             if resid <= tol * b_norm or rounds >= CG_REFINEMENTS or resid > 0.5 * last:
