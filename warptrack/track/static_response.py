@@ -22,7 +22,7 @@ import numpy as np
 
 #: outputs of :func:`static_wheel_response`, per load case
 RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
-                 "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
+                 "slab_bottom_displacement_mm", "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
                  "fastener_total_force_kN")
 
 
@@ -47,8 +47,8 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     Returns:
         {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
         keys of :data:`RESPONSE_KEYS` (downward displacement and compressive stress positive):
-        rail foot, rail-top node, slab top and base top displacement [mm] on the probe's vertical
-        line, the CA mortar probe element's vertical stress [kPa], the probe fastener's vertical
+        rail foot, rail-top node, slab top (where the fastener connectors act), slab bottom and
+        base top displacement [mm] on the probe's vertical line, the CA mortar probe element's vertical stress [kPa], the probe fastener's vertical
         force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
         held along x only, so the fasteners carry all of it).
     """
@@ -119,6 +119,7 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
             "rail_displacement_mm": float(-1e3 * u[probe.rail_foot_node, 2]),
             "rail_head_displacement_mm": float(-1e3 * u[probe.rail_top_node, 2]),
             "slab_displacement_mm": float(-1e3 * u[probe.slab_top_node, 2]),
+            "slab_bottom_displacement_mm": float(-1e3 * u[probe.ca_top_node, 2]),
             "base_displacement_mm": float(-1e3 * u[probe.base_top_node, 2]),
             "ca_mortar_stress_kPa": -1e-3 * szz,
             "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors)),
