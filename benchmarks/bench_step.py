@@ -71,7 +71,7 @@ def element_bytes(model, assembly: str = "gather") -> int:
 def prony_slots_used(model) -> int:
     """History slots the element pass touches: 3 per Prony term of each element's material (the
     slot-major array has room for the largest term count; shorter materials leave slots unused)."""
-    terms = np.array([len(getattr(m, "prony_g", ()) or ()) for m in model.materials], dtype=np.int64)
+    terms = np.array([len(m.prony_g) for m in model.materials], dtype=np.int64)
     return int(3 * terms[np.asarray(model.mesh.hex_material)].sum())
 
 

@@ -457,7 +457,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "preload_wheel_loads_kN": [float(x) / 1e3 for x in np.atleast_1d(pre.get("loads", []))],
         # each static solve of the preload (self-weight first): method, iterations and the
         # residual norm reached [N] against the tolerance (tol × the right-hand side's norm)
-        "preload_solves": [{k: v for k, v in s.items()} for s in pre.get("solves", []) if isinstance(s, dict)],
+        "preload_solves": [dict(s) for s in pre.get("solves", [])],
         "case": case.to_toml_dict(),
     }
     write_summary(out, summary)

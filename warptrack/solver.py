@@ -505,6 +505,7 @@ class ExplicitSolver:
             method = auto_static_method(model)
         if method not in ("cg", "direct"):
             raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
+        refinements = None
         if method == "direct":
             x = self._direct_solve(s["rhs"].numpy().astype(np.float64).ravel(), dt).reshape(-1, 3)
             s["du"].assign(x)
@@ -512,7 +513,7 @@ class ExplicitSolver:
             iters, resid, atol = 1, 0.0, 0.0
         else:
             iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
-            refinements, cg_resid = None, resid
+            cg_resid = resid
             if math.isinf(dt):
                 iters, resid, refinements = self._refine_cg(wpl, matvec, internal, s, N, state_in,
                                                             state_out, tol, maxiter, iters)
@@ -526,7 +527,7 @@ class ExplicitSolver:
             internal(state_out.node_u, s["du"], state_in.hex_prony, state_out.hex_prony, s["Ax"])
         self.node_f_ext.zero_()  # the explicit step expects cleared force buffers
         out = {"iterations": int(iters), "residual": float(resid), "tolerance": float(atol), "method": method}
-        if method == "cg" and refinements is not None:
+        if refinements is not None:
             # "residual" is then the true residual of the float64 solution (the float32 force
             # evaluation's rounding bounds it from below, often above the tolerance); the CG's
             # own (recurrence) residual of the first solve, which met the tolerance, is "cg_residual"
@@ -553,7 +554,8 @@ class ExplicitSolver:
         :data:`CG_REFINEMENT_TOL` of that residual), at most :data:`CG_REFINEMENTS` times, until
         the true residual is within ``tol`` of the right-hand side. Writes ``state_out.node_u``
         and ``node_u_lo``, leaves the total increment in ``s["du"]``; returns (CG iterations in
-        all, true residual norm [N], refinement rounds). A round that does not halve the residual
+        all, true residual norm [N], refinement rounds; a non-finite residual, as a singular model
+        gives, ends it and is reported as such). A round that does not halve the residual
         ends the refinement (the float32 force evaluation's own rounding is then the floor), and
         one that made it larger is taken back."""
         free = self.model.host["node_free"]
@@ -567,9 +569,8 @@ class ExplicitSolver:
             state_out.set_displacement(u64)
             r = (f_ext + self._internal_force_host(internal, s, state_out.node_u, state_out.node_u_lo)) * free
             resid = float(np.linalg.norm(r))
-            if not math.isfinite(resid):
-                raise FloatingPointError("solve_static: the CG solution's residual is not finite "
-                                         "(a singular or unconstrained model?)")
+            if not math.isfinite(resid):  # e.g. a singular model: reported, not refined
+                break
             # stop at the tolerance, after the last round, or when a round no longer halves the
             # residual (the float32 force evaluation's own rounding floor)
             if resid > last:  # the last correction made it worse: take it back

@@ -22,8 +22,8 @@ import numpy as np
 
 #: outputs of :func:`static_wheel_response`, per load case
 RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
-                 "slab_bottom_displacement_mm", "base_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
-                 "fastener_total_force_kN")
+                 "slab_bottom_displacement_mm", "base_displacement_mm", "ca_mortar_stress_kPa",
+                 "fastener_force_kN", "fastener_total_force_kN")
 
 
 def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | None = None,
@@ -48,8 +48,8 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
         keys of :data:`RESPONSE_KEYS` (downward displacement and compressive stress positive):
         rail foot, rail-top node, slab top (where the fastener connectors act), slab bottom and
-        base top displacement [mm] on the probe's vertical line, the CA mortar probe element's vertical stress [kPa], the probe fastener's vertical
-        force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
+        base top displacement [mm] on the probe's vertical line, the CA mortar probe element's
+        vertical stress [kPa], the probe fastener's vertical force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
         held along x only, so the fasteners carry all of it).
     """
     from ..coupling import RailTopLine, scatter_line_load
