@@ -97,6 +97,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=DEFAULT_VARIANTS)
     ap.add_argument("--prony-dt", type=float, default=0.03, help="Prony increment [s]")
     ap.add_argument("--temperature-c", type=float, default=20.0)
+    ap.add_argument("--fastener-model", choices=["distributed", "point"], default="distributed",
+                    help="TrackOptions.fastener_model")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--report", type=Path, help="print the markdown table of a written record and stop")
     a = ap.parse_args(argv)
@@ -107,16 +109,20 @@ def main(argv=None) -> int:
         return 0
     import warp as wp
 
+    from warptrack.track.model import TrackOptions
     from warptrack.track.static_response import static_wheel_response
 
     wp.config.quiet = True
+    options = TrackOptions(half_model=True, fastener_model=a.fastener_model)
     presets = [preset_for(v) for v in a.variants]  # fail early on a bad name
     rec = {"benchmark": "static_convergence", "git_commit": git_commit(), "slabs": a.slabs,
-           "prony_dt_s": a.prony_dt, "temperature_C": a.temperature_c, "device": "cpu", "variants": {}}
+           "prony_dt_s": a.prony_dt, "temperature_C": a.temperature_c, "fastener_model": a.fastener_model,
+           "device": "cpu", "variants": {}}
     for v, p in zip(a.variants, presets):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the element-size check: known for these meshes
-            r = static_wheel_response(p, slabs=a.slabs, prony_dt=a.prony_dt, temperature_C=a.temperature_c)
+            r = static_wheel_response(p, slabs=a.slabs, prony_dt=a.prony_dt, temperature_C=a.temperature_c,
+                                      options=options)
         rec["variants"][v] = r
         print(f"{v:24s} {r['elements']:7d} hex  solve {r['solve_s']:6.1f} s  " + "  ".join(
             f"{k}: " + " ".join(f"{q.replace('_displacement_mm', '')[:9]} {val:.5g}" for q, val in c.items())

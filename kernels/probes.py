@@ -19,19 +19,22 @@ def record_probes(
     probe_hex: wp.array(dtype=wp.int32),
     probe_hex_component: wp.array(dtype=wp.int32),
     probe_connector: wp.array(dtype=wp.int32),
+    probe_spring: wp.array(dtype=wp.int32),
     # State in:
     time: wp.array(dtype=wp.float64),
     node_u: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     hex_stress: wp.array(dtype=vec6),
     connector_force: wp.array(dtype=wp.vec3),
+    spring_force: wp.array(dtype=float),
     extra: wp.array(dtype=wp.float64),
     record_count: wp.array(dtype=wp.int32),
     # State out:
     history: wp.array2d(dtype=wp.float64),
 ):
     """Columns: time, node displacements (dof), node velocities (dof), element stress
-    components, connector forces (z), then the ``extra`` values (vehicle quantities)."""
+    components, connector forces (z), multi-point spring forces, then the ``extra`` values
+    (vehicle quantities)."""
     row = record_count[0]
     if row >= history.shape[0]:
         return
@@ -49,6 +52,9 @@ def record_probes(
         c += 1
     for k in range(probe_connector.shape[0]):
         history[row, c] = wp.float64(connector_force[probe_connector[k]][2])
+        c += 1
+    for k in range(probe_spring.shape[0]):
+        history[row, c] = wp.float64(spring_force[probe_spring[k]])
         c += 1
     for k in range(extra.shape[0]):
         history[row, c] = extra[k]

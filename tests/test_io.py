@@ -1,9 +1,9 @@
 """Exporters: device snapshots, USD stage, VTK series, ABAQUS/CalculiX deck, run-directory files.
 
 The model is a small two-material block (concrete base under a viscoelastic CA-mortar layer) with a
-node-to-node and a grounded connector, an absorbing viscous-spring bottom and a symmetry plane, set
-in motion by an initial velocity field and a load, so that displacements and stresses are non-zero
-and differ from node to node.
+node-to-node and a grounded connector, a multi-point spring, an absorbing viscous-spring bottom and a
+symmetry plane, set in motion by an initial velocity field and a load, so that displacements and
+stresses are non-zero and differ from node to node.
 """
 
 from __future__ import annotations
@@ -47,6 +47,9 @@ def _builder() -> ModelBuilder:
     b.add_connector(top, b.find_node((0.5, 0.25, 0.2)), stiffness=1e7, damping=1e3)
     b.add_connector(b.find_node((1.0, 0.5, 0.3)), -1, stiffness=2e6, axis=2)
     b.add_connector(b.find_node((0.0, 0.5, 0.3)), -1, damping=5e2, axis=0)
+    # a multi-point spring: mean z of two top nodes minus a base node's, with a tilt term
+    b.add_spring([b.find_node((0.25, 0.0, 0.3)), b.find_node((0.75, 0.0, 0.3)), b.find_node((0.5, 0.0, 0.2))],
+                 [(0.0, 0.0, 0.5), (0.1, 0.0, 0.5), (0.0, 0.0, -1.0)], stiffness=3e6, damping=40.0)
     b.fix(b.add_node_set("corner", nodes=[b.find_node((1.0, 0.5, -0.2))]), (0, 2))
     b.add_load(b.add_node_set("top", where=lambda x, y, z: z > 0.29), (0.0, 0.0, -2e4))
     return b
@@ -329,6 +332,11 @@ def test_inp_roundtrip(tmp_path):
     np.testing.assert_array_equal(back.node_free, rec.node_free)
     assert any(b[1:] == (2, 2) and str(b[0]).startswith("WT_SYMM_Y") for b in deck.boundaries)
     assert _connector_table(back) == _connector_table(rec)
+    # multi-point springs: the *EQUATION rows and the spring node's SPRING1/DASHPOT1, exactly
+    assert rec.spring_count == 1 and "*EQUATION" in path.read_text()
+    for name in ("spring_start", "spring_node", "spring_coeff", "spring_stiffness", "spring_damping"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rec, name), err_msg=name)
+    assert back.mesh.node_count == mesh.node_count  # the spring nodes are not mesh nodes
     # absorbing faces: same faces (as node sets), owners, springs; impedances from the same formula
     key = lambda faces: [tuple(sorted(f)) for f in faces.tolist()]
     assert sorted(key(back.face_nodes)) == sorted(key(rec.face_nodes))
@@ -438,8 +446,10 @@ def test_results_files(cpu_run, tmp_path):
     rec = results.load_model(results.save_model(tmp_path / "run" / results.MODEL_FILE, model))
     ref = results.ModelRecord.from_model(model)
     for name in ("node_free", "connector_nodes", "connector_axis", "connector_stiffness", "connector_damping",
+                 "spring_start", "spring_node", "spring_coeff", "spring_stiffness", "spring_damping",
                  "face_nodes", "face_owner", "face_impedance", "face_spring"):
         np.testing.assert_array_equal(getattr(rec, name), getattr(ref, name))
+    assert ref.spring_count == 1
     assert np.all(ref.face_owner >= 0)
     # the owners' faces are the absorbing faces
     owner, local = results.find_face_owners(model.mesh, ref.face_nodes)

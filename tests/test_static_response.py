@@ -26,10 +26,18 @@ CONVERGING_RATIO = 0.5
 DIVERGING_RATIO = 0.9
 
 
-def _response(preset):
+#: With the distributed fastener the rail foot carries the pad's pressure, not three point
+#: reactions: its changes under rail refinement are below this fraction of its value (measured
+#: 0.12–0.19 % per halving, coarse preset; the head node's grow from 0.9 to 1.3 %).
+FOOT_CHANGE_RTOL = 0.003
+
+
+def _response(preset, fastener_model="distributed"):
+    from warptrack.track.model import TrackOptions
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # element-size check of the coarse preset
-        return static_wheel_response(preset, slabs=3)
+        return static_wheel_response(preset, slabs=3, options=TrackOptions(fastener_model=fastener_model))
 
 
 def test_refine_preset_all_groups_by_two_is_fine():
@@ -59,20 +67,28 @@ def test_static_wheel_load_equilibrium():
             c["base_displacement_mm"] > 0
 
 
-def test_rail_foot_converges_rail_head_node_does_not():
+@pytest.mark.parametrize("fastener_model", ["point", "distributed"])
+def test_rail_foot_converges_rail_head_node_does_not(fastener_model):
     """Refining the rail alone (coarse preset, rail cells ×1, 2, 4, 8): under one static wheel the
-    rail-foot displacement converges (successive changes shrink below half), the rail-top node
-    under the load does not (its changes stay constant: the local indentation of a concentrated
-    nodal force grows like log(1/h))."""
+    rail-top node under the load does not converge (its changes do not shrink: the local
+    indentation of a concentrated nodal force grows like log(1/h)); the rail-foot displacement
+    does. Point fastener: its successive changes shrink below half. Distributed fastener: the
+    foot sits on the pad's pressure and its changes are an order below the head's from the
+    first halving on (``FOOT_CHANGE_RTOL`` of the value, under a fifth of the head's), the last
+    smaller than the first."""
     foot, head = [], []
     for k in (1, 2, 4, 8):
-        c = _response(refine_preset("coarse", rail=k))["cases"]["wheel"]
+        c = _response(refine_preset("coarse", rail=k), fastener_model)["cases"]["wheel"]
         foot.append(c["rail_displacement_mm"])
         head.append(c["rail_head_displacement_mm"])
     d_foot, d_head = np.diff(foot), np.diff(head)
     assert np.all(d_foot > 0) and np.all(d_head > 0)  # both soften as the rail is refined
-    assert d_foot[2] / d_foot[1] < CONVERGING_RATIO
     assert np.all(d_head[1:] / d_head[:-1] > DIVERGING_RATIO)
+    if fastener_model == "point":
+        assert d_foot[2] / d_foot[1] < CONVERGING_RATIO
+    else:
+        assert np.all(d_foot < FOOT_CHANGE_RTOL * np.asarray(foot[1:]))
+        assert np.all(d_foot < 0.2 * d_head) and d_foot[-1] < d_foot[0]
 
 
 def test_static_wheel_response_rejects_bad_input():

@@ -22,6 +22,11 @@ from warptrack.track.probes import ca_mortar_profile, paper_probe, probe_point
 ROUNDING_RTOL = 1e-9
 #: Coordinates computed by sums of lines and mirroring agree to rounding [m].
 COORD_TOL = 1e-9
+#: Relative rounding of a float64 sum of ~100 terms (a coupling row applied to a field).
+ROW_ROUNDING = 1e-14
+#: Quadtree resolution of a footprint on mapped (non-rectangular) faces: its last cells are
+#: 2^−7 of a face (~0.3 m) and decided by their midpoint, so the load's centroid is within ~1 mm.
+FOOTPRINT_QUADRATURE_TOL = 1e-3
 #: Paper's element count 100,440 (C3D8R, section 2.3); the issue asks for ±15 %.
 PAPER_ELEMENTS = 100440
 PAPER_COUNT_RTOL = 0.15
@@ -215,17 +220,15 @@ def test_soft_ring_ties_boss_and_slab():
 
 
 # -- fasteners, supports, boundaries ------------------------------------------------------------
-@pytest.mark.parametrize("which,rails", [("half", 1), ("full", 2)])
-def test_fasteners(which, rails, request):
-    """8 pairs per slab × 21 slabs = 168 fasteners per rail, each on the rail foot right above a
-    slab-top node, with stiffnesses summing to the fastener's."""
-    b, info = request.getfixturevalue(which)
+def test_point_fasteners():
+    """``fastener_model="point"``: 8 pairs per slab × 21 slabs = 168 fasteners per rail, each on
+    the rail foot right above a slab-top node, with stiffnesses summing to the fastener's."""
+    b, info = _build(half=True, fastener_model="point")
     g, mesh = info.geometry, b.mesh
-    assert info.fastener_count == 168 * rails
+    assert info.fastener_count == 168
     assert b.connector_count == info.fastener_count * 3 * 3  # 3 node pairs × 3 axes
-    for r in range(rails):
-        np.testing.assert_allclose(np.sort(info.fastener_x[info.fastener_rail == r]), g.fastener_x.ravel(),
-                                   atol=COORD_TOL)
+    assert b.spring_count == 0 and info.fastener_springs.shape == (168, 0)
+    np.testing.assert_allclose(np.sort(info.fastener_x), g.fastener_x.ravel(), atol=COORD_TOL)
     rn, sn = mesh.nodes[info.fastener_rail_nodes], mesh.nodes[info.fastener_slab_nodes]
     np.testing.assert_allclose(rn[..., :2], sn[..., :2], atol=COORD_TOL)
     np.testing.assert_allclose(rn[..., 2], g.z_rail_bottom, atol=COORD_TOL)
@@ -238,6 +241,55 @@ def test_fasteners(which, rails, request):
     cz = c[info.fastener_connectors[:, :, 2]].sum(axis=1)
     np.testing.assert_allclose(kz, 5.0e7, rtol=1e-12)
     np.testing.assert_allclose(cz, 7.5e4, rtol=1e-12)
+
+
+@pytest.mark.parametrize("which,rails", [("half", 1), ("full", 2)])
+def test_distributed_fasteners(which, rails, request):
+    """The default fastener: 168 per rail, each six multi-point springs between a rail-pad
+    footprint on the foot bottom (0.169 m × foot width) and a base-plate footprint on the slab top
+    (0.204 × 0.486 m), both centred at the fastener (x_f, y_rail).
+
+    Identities of consistent loads of a uniform pressure (Σ N_i = 1, Σ N_i x_i = x on every face,
+    exact integration on these rectangular faces): Σ w = 1 and Σ w x_i = (x_f, y_rail), to
+    rounding where the footprint covers only rectangular faces (the slab's 4th and 5th
+    fasteners, far from the notches), to the quadtree's resolution elsewhere
+    (``FOOTPRINT_QUADRATURE_TOL``: base plates near a slab end cover the notch's mapped faces).
+    Rigid translations and a rigid rotation about the vertical line through the fastener leave every spring unstretched; a vertical relative displacement δ stretches only
+    the vertical spring, by δ, and its stiffness and damping are the fastener's."""
+    b, info = request.getfixturevalue(which)
+    g, mesh = info.geometry, b.mesh
+    assert info.fastener_count == 168 * rails
+    assert b.connector_count == 0 and b.spring_count == info.fastener_count * 6
+    assert info.fastener_springs.shape == (info.fastener_count, 6)
+    springs = b._springs  # host list of (nodes, coeffs, k, c)
+    for f in list(range(0, info.fastener_count, 37)) + [7, 8, 3]:  # slab ends and middle
+        x_f, y_f = info.fastener_x[f], info.rails[info.fastener_rail[f]].y
+        for (ids, w), part, z in (
+                (info.fastener_rail_footprint[f], "rail", g.z_rail_bottom),
+                (info.fastener_slab_footprint[f], "slab", g.z_slab_top)):
+            p = mesh.nodes[ids]
+            assert np.isin(ids, mesh.node_set(part)).all()
+            np.testing.assert_allclose(p[:, 2], z, atol=COORD_TOL)
+            assert math.isclose(w.sum(), 1.0, rel_tol=ROUNDING_RTOL) and np.all(w > 0)
+            mid_slab = info.fastener_position[f] in (3, 4)  # far from the notches' mapped faces
+            np.testing.assert_allclose(w @ p[:, :2], (x_f, y_f),
+                                       atol=COORD_TOL if mid_slab else FOOTPRINT_QUADRATURE_TOL)
+        ids6 = info.fastener_springs[f]
+        nodes, coeff = springs[ids6[0]][0], np.stack([springs[s][1] for s in ids6])  # (6, n, 3)
+        assert all(np.array_equal(springs[s][0], nodes) for s in ids6)
+        x = mesh.nodes[nodes]
+        # each row is a sum of ~100 float64 terms: rounding ~1e-14 of the sum of their magnitudes
+        atol = ROW_ROUNDING * np.abs(coeff).sum(axis=(1, 2)) * (1.0 + np.abs(x).max())
+        for t in np.eye(3):
+            assert np.all(np.abs(np.einsum("anj,j->a", coeff, t)) <= atol)
+        yaw = np.cross([0.0, 0.0, 1.0], x - [x_f, y_f, 0.0])  # rotation about the vertical line
+        off = 0.0 if info.fastener_position[f] in (3, 4) else FOOTPRINT_QUADRATURE_TOL
+        assert np.all(np.abs(np.einsum("anj,nj->a", coeff, yaw)) <= atol + off)  # off: centroid [m] × 1 rad
+        lift = np.zeros_like(x)
+        lift[np.isin(nodes, mesh.node_set("slab")), 2] = 1.0  # slab up by δ = 1 relative to the rail
+        assert np.all(np.abs(np.einsum("anj,nj->a", coeff, lift) - [0, 0, 1, 0, 0, 0]) <= atol)
+        assert springs[ids6[2]][2] == 5.0e7 and springs[ids6[2]][3] == 7.5e4
+        assert springs[ids6[3]][2] == pytest.approx(5.0e7 * g.rail_foot_width ** 2 / 12, rel=1e-12)
 
 
 def test_rail_contact_line(half):
@@ -289,8 +341,9 @@ def test_paper_probe(half):
     assert pp.ca_element in pp.ca_elements and np.isin(pp.ca_elements, mesh.hex_set("ca_mortar")).all()
     assert len(pp.ca_elements) == 4  # the node line under the fastener is interior to the CA layer
     assert pp.ca_top_node in mesh.hexes[pp.ca_element] and pp.ca_bottom_node in mesh.hexes[pp.ca_element]
-    assert pp.slab_top_node in info.fastener_slab_nodes[pp.fastener_index]
-    assert pp.rail_foot_node in info.fastener_rail_nodes[pp.fastener_index]
+    assert pp.slab_top_node in info.fastener_slab_footprint[pp.fastener_index][0]
+    assert pp.rail_foot_node in info.fastener_rail_footprint[pp.fastener_index][0]
+    assert pp.vertical_springs.tolist() == [info.fastener_springs[pp.fastener_index, 2]]
     assert (info.fastener_slab[pp.fastener_index], info.fastener_position[pp.fastener_index]) == (10, 3)
 
 

@@ -17,6 +17,7 @@ from .hourglass import enhanced_hourglass
 from .materials import Material
 from .mesh import Mesh, MeshError, face_area_vectors, grid_block, hex_geometry, structured_block
 from .model import Model
+from .springs import spring_arrays
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +72,7 @@ class ModelBuilder:
         self._mesh: Mesh | None = None
         self._node_free: np.ndarray | None = None
         self._connectors: list[tuple] = []
+        self._springs: list[tuple] = []
         self._faces: list[tuple] = []
         self._loads: list[tuple] = []
         self._amplitudes: list[tuple[np.ndarray, np.ndarray]] = []
@@ -214,6 +216,29 @@ class ModelBuilder:
     @property
     def connector_count(self) -> int:
         return len(self._connectors)
+
+    # multi-point springs ---------------------------------------------------------------------
+    def add_spring(self, nodes, coeffs, stiffness=0.0, damping=0.0) -> int:
+        """A spring–dashpot on the generalised displacement d = Σ_e g_e · u[nodes_e]
+        (kernels/springs.py): ``coeffs`` g (n, 3) [-] for a force, [1/m] for a moment;
+        ``stiffness`` [N/m or N·m/rad], ``damping`` [N·s/m or N·m·s/rad]. A node may appear once.
+        Returns the spring's index."""
+        idx = self._nodes(nodes)
+        g = np.asarray(coeffs, dtype=np.float64).reshape(-1, 3)
+        if g.shape[0] != idx.shape[0] or idx.size == 0:
+            raise ValueError(f"spring: {idx.size} nodes and {g.shape[0]} coefficient rows must match and be > 0")
+        if np.unique(idx).size != idx.size:
+            raise ValueError("spring: a node appears twice; add its coefficients into one row")
+        if not np.all(np.isfinite(g)) or not np.any(g != 0):
+            raise ValueError("spring: the coefficients must be finite and not all zero")
+        if stiffness < 0 or damping < 0 or not np.isfinite(stiffness + damping):
+            raise ValueError(f"spring stiffness {stiffness} and damping {damping} must be >= 0")
+        self._springs.append((idx.astype(np.int64), g, float(stiffness), float(damping)))
+        return len(self._springs) - 1
+
+    @property
+    def spring_count(self) -> int:
+        return len(self._springs)
 
     # absorbing boundary ----------------------------------------------------------------------
     def add_absorbing_plane(self, axis: int, value: float, spring_normal=0.0, spring_tangential=0.0,
@@ -379,6 +404,21 @@ class ModelBuilder:
         model.connector_stiffness = arr(np.array([c[3] for c in con], dtype=np.float64), float)
         model.connector_damping = arr(np.array([c[4] for c in con], dtype=np.float64), float)
 
+        springs = spring_arrays(self._springs)
+        model.spring_start = arr(springs["start"].astype(np.int32), wp.int32)
+        model.spring_node = arr(springs["node"].astype(np.int32), wp.int32)
+        model.spring_coeff = arr(springs["coeff"], wp.vec3)
+        model.spring_stiffness = arr(springs["stiffness"], float)
+        model.spring_damping = arr(springs["damping"], float)
+        # node-side incidence: each touched node gathers its entries in a fixed order
+        node_order = np.argsort(springs["node"], kind="stable")
+        touched, counts = np.unique(springs["node"], return_counts=True)
+        model.spring_touched_node = arr(touched.astype(np.int32), wp.int32)
+        model.spring_touched_start = arr(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), wp.int32)
+        model.spring_touched_entry = arr(node_order.astype(np.int32), wp.int32)
+        model.spring_entry_row = arr(np.repeat(np.arange(len(self._springs)), np.diff(springs["start"]))
+                                     .astype(np.int32), wp.int32)
+
         if self._faces:
             fn = np.array([f[0] for f in self._faces], dtype=np.int64)
             owner = np.array([f[1] for f in self._faces], dtype=np.int64)
@@ -416,6 +456,7 @@ class ModelBuilder:
             node_free=self._node_free.copy(),
             connectors=np.array([c[:2] + c[3:] for c in con], dtype=np.float64).reshape(-1, 4),
             connector_axis=np.array([c[2] for c in con], dtype=np.int64),
+            springs=springs,
             face_nodes=fn,
             face_area=area,
             face_impedance=imp,

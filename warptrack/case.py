@@ -33,6 +33,8 @@ class Case:
         temperature: CA mortar temperature [°C], in [−20, 40] (the creep data's range).
         fastener_stiffness: vertical stiffness per fastener [N/m], > 0.
         fastener_damping: damping per fastener [N·s/m], ≥ 0.
+        fastener_model: "distributed" (default: the rail pad and base plate footprints,
+            ``TrackOptions.fastener_model``) or "point" (node pairs under the rail centre line).
         irregularity_class: US FRA vertical profile class 1–6, or 0 for a smooth rail.
         seed: random seed of the irregularity sample.
         slabs: number of slabs of the model, ≥ 3 (odd, so that a middle slab exists).
@@ -78,6 +80,7 @@ class Case:
     temperature: float = 20.0
     fastener_stiffness: float = 50e6
     fastener_damping: float = 7.5e4
+    fastener_model: str = "distributed"
     irregularity_class: int = 6
     seed: int = 1
     slabs: int = 21
@@ -113,6 +116,8 @@ class Case:
             bad("track.fastener_stiffness_kN_per_mm", self.fastener_stiffness / 1e6, "> 0 kN/mm")
         if not (self.fastener_damping >= 0):
             bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, ">= 0 kN*s/m")
+        if self.fastener_model not in ("distributed", "point"):
+            bad("track.fastener_model", self.fastener_model, "distributed | point")
         if self.irregularity_class not in range(0, 7):
             bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
         if self.slabs < 3 or self.slabs % 2 == 0:
@@ -182,6 +187,7 @@ _KEYS = [
     ("track", "temperature_C", "temperature", _ident, float),
     ("track", "fastener_stiffness_kN_per_mm", "fastener_stiffness", lambda v: v / 1e6, lambda v: float(v) * 1e6),
     ("track", "fastener_damping_kN_s_per_m", "fastener_damping", lambda v: v / 1e3, lambda v: float(v) * 1e3),
+    ("track", "fastener_model", "fastener_model", _ident, str),
     ("track", "slabs", "slabs", _ident, int),
     ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, lambda v: float(v) / 3.6),
     ("irregularity", "class", "irregularity_class", _ident, int),

@@ -739,16 +739,10 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     (Prony) materials act with their long-term moduli (dt = inf, as in ``solve_static``) and
     ``state_out`` keeps no Prony history."""
     from . import solver as solver_mod
-    from .kernels import hex8 as k_hex8
 
     model = solver.model
     d = model.device
     N = model.node_count
-    hg_mode = (k_hex8.HOURGLASS_STIFFNESS if solver.config.hourglass == "viscous"
-               else solver.hourglass_mode)
-    hg = solver.hourglass_coefficients(False)
-    empty = dict(v2=solver._empty_vec2, v3d=solver._empty_vec3d, v2d=solver._empty_vec2d,
-                 v6=solver._empty_vec6, v3=solver._empty_vec3)  # the solver's cached empties
     prony_in, prony_out = solver._zero_prony, solver._scratch_prony  # dt = inf: no history
     x_dev = wp.zeros(N, dtype=wp.vec3, device=d)
     zero = wp.zeros(N, dtype=wp.vec3, device=d)
@@ -762,12 +756,7 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
             x_dev.assign(u_np.astype(np.float32))
             u_dev = x_dev
         out.zero_()
-        solver_mod.eval_hex8_forces(model, hg_mode, hg, u_dev, zero, prony_in, empty["v3d"], math.inf,
-                                    1.0, 0.0, 0.0, 0, prony_out, empty["v2"], empty["v3d"], empty["v6"],
-                                    out, node_u_lo=u_lo)
-        solver_mod.eval_connector_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v3"],
-                                         empty["v2d"], out)
-        solver_mod.eval_absorbing_forces(model, u_dev, zero, empty["v2d"], 0.0, 0, empty["v2d"], out)
+        solver.static_forces(u_dev, zero, prony_in, prony_out, out, math.inf, u_lo)
         return out.numpy().astype(np.float64) * free
 
     f_ext = np.zeros((N, 3))

@@ -51,6 +51,11 @@ class Model:
     ``material_relax``; ``prony_g`` [-] and ``prony_tau`` [s] flat over all materials.
     Connectors: ``connector_node_a``/``_b`` (b = −1: ground), ``connector_axis`` (0/1/2, −1 all),
     ``connector_stiffness`` [N/m], ``connector_damping`` [N·s/m].
+    Multi-point springs (kernels/springs.py; ``spring_count`` S, E entries): ``spring_start``
+    (S+1), ``spring_node``/``spring_coeff`` (E; node and vec3 coefficient of each entry),
+    ``spring_stiffness`` [N/m or N·m/rad], ``spring_damping`` [N·s/m or N·m·s/rad]; the node-side
+    incidence ``spring_touched_node`` (T), ``spring_touched_start`` (T+1),
+    ``spring_touched_entry`` (E, entries by node) and ``spring_entry_row`` (E, each entry's spring).
     Absorbing faces: ``face_nodes`` (F, 4), ``face_normal`` (F, vec3), ``face_area`` [m²],
     ``face_impedance`` (ρV_p, ρV_s) [Pa·s/m], ``face_spring`` (k_n, k_t) [Pa/m].
     Loads: ``load_node``, ``load_force`` [N], ``load_amplitude`` (−1: constant); amplitude tables
@@ -78,6 +83,14 @@ class Model:
     @property
     def connector_count(self) -> int:
         return self.connector_node_a.shape[0]
+
+    @property
+    def spring_count(self) -> int:
+        return self.spring_stiffness.shape[0]
+
+    @property
+    def spring_touched_count(self) -> int:
+        return self.spring_touched_node.shape[0]
 
     @property
     def face_count(self) -> int:
@@ -122,6 +135,9 @@ class State:
         face_energy: (stored spring energy, accumulated dashpot dissipation) [J] of the absorbing
             faces (F, vec2d), or empty.
         connector_dv: relative velocity of each connector's last step [m/s] (C, vec3), or empty.
+        spring_force: force of each multi-point spring [N or N·m] (S).
+        spring_energy: (stored energy, accumulated dashpot dissipation) [J] (S, vec2d), or empty.
+        spring_rate: each spring's rate ḋ of the last step [m/s or rad/s] (S), or empty.
         face_damper: dashpot force of each absorbing-face corner in the last step [N] (4F, vec3),
             or empty (both for the dissipation account: see the kernels).
     """
@@ -145,6 +161,10 @@ class State:
         self.connector_energy = wp.zeros(C * e, dtype=wp.vec2d, device=d)
         self.face_energy = wp.zeros(F * e, dtype=wp.vec2d, device=d)
         self.connector_dv = wp.zeros(C * e, dtype=wp.vec3, device=d)
+        S = model.spring_count
+        self.spring_force = wp.zeros(S, dtype=float, device=d)
+        self.spring_energy = wp.zeros(S * e, dtype=wp.vec2d, device=d)
+        self.spring_rate = wp.zeros(S * e, dtype=float, device=d)
         self.face_damper = wp.zeros(4 * F * e, dtype=wp.vec3, device=d)
         self.extensions: dict = {}
         for ext in model.extensions.values():

@@ -29,10 +29,12 @@ class RunError(RuntimeError):
 @dataclass
 class ProbeSet:
     """What to record each sample: named columns of node DOFs (displacement and velocity), element
-    stress components, connector forces (z) and extra device values (float64, e.g. vehicle ones).
+    stress components, connector forces (z), multi-point spring forces and extra device values
+    (float64, e.g. vehicle ones).
 
     Column names: ``time``, then ``u:<name>`` per node probe, ``v:<name>`` per node probe,
-    ``s:<name>`` per stress probe, ``f:<name>`` per connector probe, then ``extra_names``.
+    ``s:<name>`` per stress probe, ``f:<name>`` per connector probe, ``f:<name>`` per spring
+    probe, then ``extra_names``.
     """
 
     node_names: list[str] = field(default_factory=list)
@@ -43,6 +45,8 @@ class ProbeSet:
     hex_components: list[int] = field(default_factory=list)
     connector_names: list[str] = field(default_factory=list)
     connector_ids: list[int] = field(default_factory=list)
+    spring_names: list[str] = field(default_factory=list)
+    spring_ids: list[int] = field(default_factory=list)
     extra_names: list[str] = field(default_factory=list)
 
     def add_node(self, name, node, dof=2):
@@ -59,10 +63,15 @@ class ProbeSet:
         self.connector_names.append(name)
         self.connector_ids.append(int(connector))
 
+    def add_spring(self, name, spring):
+        self.spring_names.append(name)
+        self.spring_ids.append(int(spring))
+
     @property
     def columns(self) -> list[str]:
         return (["time"] + [f"u:{n}" for n in self.node_names] + [f"v:{n}" for n in self.node_names]
                 + [f"s:{n}" for n in self.hex_names] + [f"f:{n}" for n in self.connector_names]
+                + [f"f:{n}" for n in self.spring_names]
                 + list(self.extra_names))
 
 
@@ -95,6 +104,7 @@ class Recorder:
         self._hex = ints(probes.hex_ids)
         self._comp = ints(probes.hex_components)
         self._con = ints(probes.connector_ids)
+        self._spring = ints(probes.spring_ids)
 
     def record(self, state) -> None:
         if len(self.envelope_hexes):
@@ -102,9 +112,9 @@ class Recorder:
                       inputs=[self._env_hex, state.hex_stress, self.count],
                       outputs=[self._env_ref, self.envelope], device=self.model.device)
         wp.launch(k_probes.record_probes, dim=1,
-                  inputs=[self._node, self._dof, self._hex, self._comp, self._con, state.time,
-                          state.node_u, state.node_v, state.hex_stress, state.connector_force,
-                          self._empty, self.count],
+                  inputs=[self._node, self._dof, self._hex, self._comp, self._con, self._spring,
+                          state.time, state.node_u, state.node_v, state.hex_stress, state.connector_force,
+                          state.spring_force, self._empty, self.count],
                   outputs=[self.history], device=self.model.device)
         col = len(self.probes.columns)
         for names, getter in self.extras:

@@ -99,7 +99,8 @@ def build_scenario(case: Case) -> Scenario:
     materials = track_materials(case.temperature)
     options = TrackOptions(half_model=case.model_width == "half",
                            fastener_vertical_stiffness=case.fastener_stiffness,
-                           fastener_vertical_damping=case.fastener_damping)
+                           fastener_vertical_damping=case.fastener_damping,
+                           fastener_model=case.fastener_model)
     model, info = build_track_model(geometry, materials, case.mesh_preset(), case.device, options)
     params = VehicleParams(form="half" if case.model_width == "half" else "full")
     rails = [RailTopLine(x=np.asarray(r.x, float), node=np.asarray(r.nodes)) for r in info.rails]
@@ -147,6 +148,8 @@ def build_scenario(case: Case) -> Scenario:
     probes.add_stress("ca_mortar", probe.ca_element, 2)
     for i, c in enumerate(np.atleast_1d(probe.vertical_connectors)):
         probes.add_connector(f"fastener_{i}", int(c))
+    for i, c in enumerate(np.atleast_1d(probe.vertical_springs)):
+        probes.add_spring(f"fastener_spring_{i}", int(c))
     for label, top, el in zip(profile.labels, profile.top_nodes, profile.elements):
         key = label.replace(" ", "_")
         probes.add_node(f"profile_{key}", int(top), 2)
@@ -222,7 +225,8 @@ def summarize(sc: Scenario, columns: list[str], rows: np.ndarray, u_ref: np.ndar
     a_ca = lowpass_derivative(t, rows[:, col["v:ca_top"]])
     out["ca_mortar_acceleration_g"] = float(np.max(np.abs(a_ca)) / GRAVITY)
     fcols = [c for c in columns if c.startswith("f:fastener_")]
-    # connector force = k(u_slab − u_rail) + c Δv: positive when the rail is pressed down
+    # connector force = k(u_slab − u_rail) + c Δv, and the distributed fastener's vertical spring
+    # force k(ū_slab − ū_rail) + c Δv̄: positive when the rail is pressed down
     f_fast = np.sum([rows[:, col[c]] for c in fcols], axis=0)
     out["fastener_force_kN"] = 1e-3 * float(np.max(f_fast - f_fast[0]))
     wcols = [c for c in columns if c.startswith("wheel_force_")]

@@ -18,7 +18,9 @@ from .kernels import connectors as k_connectors
 from .kernels import hex8 as k_hex8
 from .kernels import integrate as k_integrate
 from .kernels import linalg as k_linalg
+from .kernels import springs as k_springs
 from .model import Control, Model, State
+from .springs import spring_count, spring_matrix
 
 HOURGLASS_MODES = {
     "stiffness": k_hex8.HOURGLASS_STIFFNESS,
@@ -151,6 +153,40 @@ def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_o
     )
 
 
+def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
+                       energy_out, rate_out):
+    """Force of every multi-point spring into ``force_out`` [N or N·m] (State.spring_force);
+    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account."""
+    if model.spring_count == 0:
+        return
+    wp.launch(
+        k_springs.eval_spring_force,
+        dim=model.spring_count,
+        inputs=[
+            model.spring_start, model.spring_node, model.spring_coeff, model.spring_stiffness,
+            model.spring_damping, node_u, node_v, energy_in, rate_in, float(dt), int(damping_on),
+        ],
+        outputs=[force_out, energy_out, rate_out],
+        device=model.device,
+    )
+
+
+def scatter_spring_forces(model: Model, spring_force, node_f):
+    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (one thread per touched node)."""
+    if model.spring_count == 0:
+        return
+    wp.launch(
+        k_springs.scatter_spring_force,
+        dim=model.spring_touched_count,
+        inputs=[
+            model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
+            model.spring_entry_row, model.spring_coeff, spring_force,
+        ],
+        outputs=[node_f],
+        device=model.device,
+    )
+
+
 def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f,
                           damper_in=None, damper_out=None):
     """Absorbing-boundary tractions of all faces, added to ``node_f`` [N]. ``damper_in/out``
@@ -278,7 +314,8 @@ def dashpot_rates(model: Model) -> np.ndarray:
     """Gershgorin bound of the damping rate λ of every node DOF [1/s], shape [N, 3]: the largest
     eigenvalue of M⁻¹C for the connectors' and absorbing faces' dashpots does not exceed
     max λ_i, λ_i = Σ_d c_d (1/m_i + 1/√(m_i m_j)) over the dashpots d on DOF i (m_j the mass of
-    the dashpot's other node [kg]; grounded dashpots and faces: c_d/m_i). Fixed DOFs get 0."""
+    the dashpot's other node [kg]; grounded dashpots and faces: c_d/m_i); a multi-point spring's
+    dashpot adds c_s |g_si|/√m_i Σ_j |g_sj|/√m_j. Fixed DOFs get 0."""
     mass = model.host["node_mass"]
     lam = np.zeros((model.node_count, 3))
     con = model.host["connectors"]
@@ -294,6 +331,13 @@ def dashpot_rates(model: Model) -> np.ndarray:
         np.add.at(lam, a, (c * (1.0 / mass[a] + cross))[:, None] * mask)
         nb = ~grounded
         np.add.at(lam, b[nb], (c[nb] * (1.0 / mb[nb] + cross[nb]))[:, None] * mask[nb])
+    springs = model.host["springs"]
+    if spring_count(springs):
+        # C = Gᵀ diag(c) G; row i of M^-1/2 C M^-1/2 is bounded by Σ_s c_s |g_si|/√m_i Σ_j |g_sj|/√m_j
+        G = abs(spring_matrix(springs, model.node_count))
+        inv_sqrt_m = np.repeat(1.0 / np.sqrt(mass), 3)
+        h = G @ inv_sqrt_m
+        lam += ((G.T @ (springs["damping"] * h)) * inv_sqrt_m).reshape(-1, 3)
     fn = model.host["face_nodes"]
     if len(fn):
         c_face = 0.25 * model.host["face_area"] * model.host["face_impedance"].max(axis=1)
@@ -327,6 +371,8 @@ class ExplicitSolver:
         self._empty_vec2d = _empty(model, 0, wp.vec2d)
         self._empty_vec6 = _empty(model, 0, k_hex8.vec6)
         self._empty_vec3 = _empty(model, 0, wp.vec3)
+        self._empty_float = _empty(model, 0, float)
+        self._spring_force = wp.zeros(model.spring_count, dtype=float, device=d)  # static solves' scratch
         self._zero_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._scratch_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
@@ -347,7 +393,9 @@ class ExplicitSolver:
         (instantaneous moduli, hourglass stiffness included). By Irons' theorem the assembled
         mesh's highest frequency does not exceed it, so the bound is rigorous; for a free cube at
         ν = 0.3 it is 0.735 L/c_d (the one-point element's breathing mode), tighter than the 1-D
-        estimate L/c_d. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b). Dashpots (connectors and
+        estimate L/c_d. Connectors: Δt = 2/ω with ω² = k (1/m_a + 1/m_b); a multi-point spring
+        d = Σ g_e·u: ω² = k Σ_e |g_e|²/m_e (the exact frequency of the spring on its nodes' masses,
+        which for a two-node connector is the line before). Dashpots (connectors, springs and
         absorbing faces), whose force lags by half a step: Δt = 2/λ_max(M⁻¹C), bounded per DOF by
         Gershgorin's theorem, λ ≤ Σ_d c_d (1/m_i + 1/√(m_i m_j)) over the dashpots d acting on node
         i's DOF (m_j the other node's mass; a grounded dashpot or an absorbing face has no second
@@ -363,6 +411,11 @@ class ExplicitSolver:
             b = con[:, 1].astype(int)
             inv_m = 1.0 / mass[a] + np.where(b >= 0, 1.0 / mass[np.maximum(b, 0)], 0.0)
             omega = np.sqrt(con[:, 2] * inv_m)
+            if np.any(omega > 0):
+                dt = min(dt, float(2.0 / omega.max()))
+        if spring_count(m.host["springs"]):
+            G = spring_matrix(m.host["springs"], m.node_count)
+            omega = np.sqrt(m.host["springs"]["stiffness"] * (G.multiply(G) @ np.repeat(1.0 / mass, 3)))
             if np.any(omega > 0):
                 dt = min(dt, float(2.0 / omega.max()))
         lam = dashpot_rates(m)
@@ -397,6 +450,9 @@ class ExplicitSolver:
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
                               state_in.connector_dv, state_out.connector_dv)
+        eval_spring_forces(model, state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate,
+                           dt, 1, state_out.spring_force, state_out.spring_energy, state_out.spring_rate)
+        scatter_spring_forces(model, state_out.spring_force, self.node_f)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
                               state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
@@ -423,13 +479,14 @@ class ExplicitSolver:
         nw = state.node_work.numpy()
         ce = state.connector_energy.numpy().reshape(-1, 2)
         fe = state.face_energy.numpy().reshape(-1, 2)
+        se = state.spring_energy.numpy().reshape(-1, 2)
         out = {
             "kinetic": float(nw[:, 2].sum()) if nw.size else 0.0,
-            "strain": float(he[:, 0].sum() + ce[:, 0].sum() + fe[:, 0].sum()),
+            "strain": float(he[:, 0].sum() + ce[:, 0].sum() + se[:, 0].sum() + fe[:, 0].sum()),
             "hourglass": float(he[:, 1].sum() + hd[:, 2].sum()),
             "dissipated_bulk_viscosity": float(hd[:, 0].sum()),
             "dissipated_prony": float(hd[:, 1].sum()),
-            "dissipated_dashpots": float(ce[:, 1].sum()),
+            "dissipated_dashpots": float(ce[:, 1].sum() + se[:, 1].sum()),
             "dissipated_absorbing": float(fe[:, 1].sum()),
             "dissipated_mass_damping": float(nw[:, 1].sum()) if nw.size else 0.0,
             "external_work": float(nw[:, 0].sum()) if nw.size else 0.0,
@@ -443,6 +500,22 @@ class ExplicitSolver:
         return out
 
     # -- static / quasi-static ---------------------------------------------------------------
+    def static_forces(self, u, du, prony_in, prony_out, out, dt: float = math.inf, u_lo=None) -> None:
+        """The static operator's forces at displacement ``u`` [m] (+ remainder ``u_lo``, as the
+        explicit step reads it), added to ``out`` [N]: elements (stiffness hourglass form for the
+        viscous one, Prony recursion over the increment ``du`` and ``dt`` [s]), connector and
+        multi-point springs and absorbing-face springs; no dashpots, no bulk viscosity."""
+        model = self.model
+        hg_mode = k_hex8.HOURGLASS_STIFFNESS if self.config.hourglass == "viscous" else self.hourglass_mode
+        eval_hex8_forces(model, hg_mode, self.hourglass_coefficients(False), u, du, prony_in, self._empty_vec3d,
+                         dt, 1.0, 0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
+                         self._empty_vec6, out, node_u_lo=u_lo)
+        eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
+        eval_spring_forces(model, u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force,
+                           self._empty_vec2d, self._empty_float)
+        scatter_spring_forces(model, self._spring_force, out)
+        eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
+
     def solve_static(self, state_in: State, state_out: State, control: Control, dt: float = math.inf,
                      tol: float = 1e-7, maxiter: int | None = None, method: str = "auto") -> dict:
         """Equilibrium at t_{n+1} = t_n + dt by matrix-free, Jacobi-preconditioned CG.
@@ -471,17 +544,9 @@ class ExplicitSolver:
             )
         s = self._static
         dt = float(dt)
-        hg_mode = k_hex8.HOURGLASS_STIFFNESS if self.config.hourglass == "viscous" else self.hourglass_mode
-        hg = self.hourglass_coefficients(False)
-        inc_scale = 1.0
 
         def internal(u, du, prony_in, prony_out, out, u_lo=None):
-            eval_hex8_forces(model, hg_mode, hg, u, du, prony_in, self._empty_vec3d, dt, inc_scale,
-                             0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
-                             self._empty_vec6, out, node_u_lo=u_lo)
-            eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3,
-                                  self._empty_vec2d, out)
-            eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
+            self.static_forces(u, du, prony_in, prony_out, out, dt, u_lo)
 
         def matvec(x, y, z, alpha, beta):
             s["Ax"].zero_()
@@ -648,6 +713,9 @@ class ExplicitSolver:
             diag[int(a)] += k * mask
             if b >= 0:
                 diag[int(b)] += k * mask
+        if spring_count(m.host["springs"]):
+            G = spring_matrix(m.host["springs"], m.node_count)
+            diag += (G.multiply(G).T @ m.host["springs"]["stiffness"]).reshape(-1, 3)
         fn = m.host["face_nodes"]
         if len(fn):
             ks = 0.25 * m.host["face_area"][:, None] * m.host["face_spring"].max(axis=1)[:, None]

@@ -5,8 +5,8 @@ or quasi-static increment on a model of moderate size (up to a few 10⁵ DOFs) i
 a sparse factorisation instead of many CG iterations (CG on a model that mixes steel rails, soft
 CA mortar, soil and springs converges slowly). The matrix is the kernel's exactly: one-point
 element stiffness V BᵀCB scaled by the Prony factor of the increment, the active hourglass
-stiffness (FB stiffness form or the assumed-strain blocks), connector springs and absorbing-face
-springs. Tests check K·u against the kernels' forces.
+stiffness (FB stiffness form or the assumed-strain blocks), connector springs, multi-point springs
+(Gᵀ diag(k) G) and absorbing-face springs. Tests check K·u against the kernels' forces.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
+
+from .springs import spring_count, spring_stiffness_matrix
 
 
 def prony_factor(model, dt: float) -> np.ndarray:
@@ -96,6 +98,9 @@ def assemble_stiffness(model, hourglass: str = "stiffness", dt: float = math.inf
                     c += [3 * bnode + d, 3 * bnode + d, 3 * a + d]
                     v += [k, -k, -k]
         K = K + sp.coo_matrix((v, (r, c)), shape=(n, n)).tocsr()
+    springs = model.host.get("springs")
+    if springs is not None and spring_count(springs):
+        K = K + spring_stiffness_matrix(springs, mesh.node_count)
     fn = model.host["face_nodes"]
     if len(fn):
         spr = model.host["face_spring"]

@@ -21,6 +21,11 @@ What :func:`write_inp` writes (1-based numbers; element k+1 is hexahedron k, nod
   axial SPRINGA, so each connector becomes ``SPRING2``/``DASHPOT2`` elements (DOF i to DOF i) per
   active DOF, or ``SPRING1``/``DASHPOT1`` when grounded. Elements with equal type, DOF and
   coefficient share an element set ``WT_CONN_<n>`` and one ``*SPRING``/``*DASHPOT`` card.
+- Multi-point springs (d = Σ g·u, warptrack/springs.py): one massless node per spring (node set
+  ``WT_SPRING_NODES``, numbered after the mesh's nodes, at the centroid of its nodes) whose DOF 1
+  is tied to d by an ``*EQUATION`` (−1 · u_1 + Σ g · u = 0), carrying a ``SPRING1``/``DASHPOT1``
+  on DOF 1 (element sets ``WT_SPRING_<n>``). The equation is exact, so the deck has the same
+  stiffness and damping as the model.
 - Absorbing faces: ``*SURFACE, TYPE=ELEMENT, NAME=WT_ABSORBING`` (element, S1..S6). The quiet
   boundary itself is written as its exact lumped equivalent where a face is normal to a global axis:
   ``DASHPOT1`` (and ``SPRING1`` for the viscous-spring boundary) per node and DOF with coefficient
@@ -65,6 +70,7 @@ ELEMENT_NODE_COUNT = {
 }
 SOLID_TYPES = ("C3D8", "C3D8R", "C3D8I")
 SYMMETRY_TYPES = {"XSYMM": 0, "YSYMM": 1, "ZSYMM": 2}
+SPRING_NODES = "WT_SPRING_NODES"
 ABSORBING_SURFACE = "WT_ABSORBING"
 AXIS_NORMAL_TOL = 1e-9
 """[-] A face counts as normal to axis d when |n_d| ≥ 1 − this (its lumped dashpots are then exact
@@ -201,6 +207,13 @@ def write_inp(path, model, *, dialect: str = "abaqus", heading: str | None = Non
     # nodes
     body.append("*NODE, NSET=NALL")
     body += [f"{i + 1}, {_num(x)}, {_num(y)}, {_num(z)}" for i, (x, y, z) in enumerate(mesh.nodes)]
+    spring_node0 = mesh.node_count  # 0-based id of spring 0's node
+    if rec.spring_count:
+        body.append(f"*NODE, NSET={nset_names(SPRING_NODES, reserved=True)}")
+        for k in range(rec.spring_count):
+            ids = rec.spring_node[rec.spring_start[k]:rec.spring_start[k + 1]]
+            x, y, z = mesh.nodes[ids].mean(axis=0)
+            body.append(f"{spring_node0 + k + 1}, {_num(x)}, {_num(y)}, {_num(z)}")
 
     # solid elements
     blocks = _solid_blocks(mesh)
@@ -255,6 +268,10 @@ def write_inp(path, model, *, dialect: str = "abaqus", heading: str | None = Non
             for d in dofs:
                 etype = f"{kind}1" if b < 0 else f"{kind}2"
                 groups[("WT_CONN", etype, d, float(value))].append((a,) if b < 0 else (a, b))
+    for k in range(rec.spring_count):
+        for kind, value in (("SPRING", rec.spring_stiffness[k]), ("DASHPOT", rec.spring_damping[k])):
+            if value != 0:
+                groups[("WT_SPRING", f"{kind}1", 0, float(value))].append((spring_node0 + k,))
     damp, spring, skipped = _absorbing_lumped(rec)
     for table, kind in ((damp, "DASHPOT"), (spring, "SPRING")):
         for (i, d), value in sorted(table.items()):
@@ -272,6 +289,18 @@ def write_inp(path, model, *, dialect: str = "abaqus", heading: str | None = Non
         body.append(f"*{kind}, ELSET={inp}")
         body.append(f"{d + 1}" if etype.endswith("1") else f"{d + 1}, {d + 1}")
         body.append(_num(value))
+
+    # multi-point springs: u_1 of the spring's node = Σ g · u
+    if rec.spring_count:
+        body.append("*EQUATION")
+        for k in range(rec.spring_count):
+            terms = [(spring_node0 + k + 1, 1, -1.0)]
+            for e in range(rec.spring_start[k], rec.spring_start[k + 1]):
+                terms += [(int(rec.spring_node[e]) + 1, d + 1, float(rec.spring_coeff[e, d]))
+                          for d in range(3) if rec.spring_coeff[e, d] != 0]
+            body.append(str(len(terms)))
+            for i in range(0, len(terms), 4):  # at most four terms per line
+                body.append(", ".join(f"{n}, {d}, {_num(c)}" for n, d, c in terms[i:i + 4]))
 
     # absorbing surface
     if rec.face_count:
@@ -376,6 +405,7 @@ class InpDeck:
             types become (target, d, d) with d the normal DOF.
         surfaces: name -> list of (element id or set name, face label "S1".."S6").
         face_springs: (element id, face label) -> (k_n, k_t) [Pa/m] from warptrack comments.
+        equations: ``*EQUATION`` constraints, each a list of (node id, DOF, coefficient).
         original_names: (namespace "elset"/"nset"/"material", deck name) -> warptrack name, from
             the ``** warptrack:name`` comments.
     """
@@ -392,6 +422,7 @@ class InpDeck:
     boundaries: list[tuple[int | str, int, int]] = field(default_factory=list)
     surfaces: dict[str, list[tuple[int | str, str]]] = field(default_factory=dict)
     face_springs: dict[tuple[int, str], tuple[float, float]] = field(default_factory=dict)
+    equations: list[list[tuple[int, int, float]]] = field(default_factory=list)
     original_names: dict[tuple[str, str], str] = field(default_factory=dict)
 
     def name(self, namespace: str, inp_name: str) -> str:
@@ -428,7 +459,7 @@ def _fields(line: str) -> list[str]:
 def read_inp(path) -> InpDeck:
     """Parse ``*HEADING``, ``*NODE``, ``*ELEMENT``, ``*NSET``/``*ELSET`` (lists and GENERATE),
     ``*MATERIAL`` (``*DENSITY``, ``*ELASTIC``, ``*VISCOELASTIC, TIME=PRONY``), ``*SOLID SECTION``,
-    ``*SPRING``/``*DASHPOT``, ``*BOUNDARY`` and ``*SURFACE, TYPE=ELEMENT``; other keywords are
+    ``*SPRING``/``*DASHPOT``, ``*EQUATION``, ``*BOUNDARY`` and ``*SURFACE, TYPE=ELEMENT``; other keywords are
     skipped. ``*INCLUDE`` is not followed."""
     text = Path(path).read_text()
     deck = InpDeck()
@@ -443,6 +474,8 @@ def read_inp(path) -> InpDeck:
     heading: list[str] = []
 
     surface = ""
+    equation: list | None = None  # the terms of the *EQUATION being read
+    equation_terms = 0
 
     def upper_set(name):
         return name.strip().upper()
@@ -466,6 +499,7 @@ def read_inp(path) -> InpDeck:
                     params[name_key] = params[name_key].upper()
             pending = []
             spring_card = None
+            equation = None
             if key == "MATERIAL":
                 material = InpMaterial(name=params.get("NAME", ""))
                 deck.materials[material.name] = material
@@ -549,6 +583,14 @@ def read_inp(path) -> InpDeck:
                 first = int(f[1])
                 last = int(f[2]) if len(f) > 2 and f[2] else first
                 deck.boundaries.append((target, first, last))
+        elif key == "EQUATION":
+            if equation is None:
+                equation_terms, equation = int(f[0]), []
+                continue
+            equation += [(int(f[i]), int(f[i + 1]), float(f[i + 2])) for i in range(0, len(f) - 2, 3)]
+            if len(equation) >= equation_terms:
+                deck.equations.append(equation)
+                equation = None
         elif key == "SURFACE":
             target = int(f[0]) if re.fullmatch(r"\d+", f[0]) else upper_set(f[0])
             deck.surfaces[surface].append((target, f[1].upper() if len(f) > 1 else ""))
@@ -600,7 +642,9 @@ def model_record_from_deck(deck: InpDeck) -> ModelRecord:
     axis −1 where all three DOFs agree), fixed DOFs from ``*BOUNDARY``, absorbing faces from the
     ``WT_ABSORBING`` surface (impedances from the owners' materials, springs from the warptrack
     comments). Nodes and elements are renumbered 0.. in file order."""
-    node_index = {int(n): i for i, n in enumerate(deck.node_ids)}
+    spring_node_ids = set(deck.nsets.get(SPRING_NODES, np.zeros(0, dtype=np.int64)).tolist())
+    keep = np.array([int(n) not in spring_node_ids for n in deck.node_ids], dtype=bool)
+    node_index = {int(n): i for i, n in enumerate(deck.node_ids[keep])}
     solid_ids, solid_conn = [], []
     for etype in SOLID_TYPES:
         if etype in deck.elements:
@@ -628,15 +672,15 @@ def model_record_from_deck(deck: InpDeck) -> ModelRecord:
     internal = ("NALL",)
     hex_sets, node_sets = {}, {}
     for name, members in deck.elsets.items():
-        if name.upper().startswith(("WT_CONN_", "WT_ABSORB_", "WT_MAT")):
+        if name.upper().startswith(("WT_CONN_", "WT_ABSORB_", "WT_MAT", "WT_SPRING_")):
             continue
         sel = [hex_index[e] for e in members.tolist() if e in hex_index]
         hex_sets[deck.name("elset", name)] = np.array(sorted(sel), dtype=np.int64)
     for name, members in deck.nsets.items():
-        if name.upper() in internal or name.upper().startswith(("WT_SYMM_", "WT_FIXED_")):
+        if name.upper() in internal or name.upper().startswith(("WT_SYMM_", "WT_FIXED_", SPRING_NODES)):
             continue
         node_sets[deck.name("nset", name)] = np.array(sorted(node_index[n] for n in members.tolist()), dtype=np.int64)
-    mesh = Mesh(nodes=deck.node_coords.copy(), hexes=hexes, hex_material=hex_material,
+    mesh = Mesh(nodes=deck.node_coords[keep].copy(), hexes=hexes, hex_material=hex_material,
                 node_sets=node_sets, hex_sets=hex_sets)
 
     node_free = np.ones((mesh.node_count, 3))
@@ -644,7 +688,8 @@ def model_record_from_deck(deck: InpDeck) -> ModelRecord:
         nodes = [target] if isinstance(target, int) else deck.nsets[target].tolist()
         dofs = [d - 1 for d in range(first, last + 1) if 1 <= d <= 3]
         for n in nodes:
-            node_free[node_index[n], dofs] = 0.0
+            if n in node_index:
+                node_free[node_index[n], dofs] = 0.0
 
     # connectors
     enodes = deck.element_nodes()
@@ -670,6 +715,27 @@ def model_record_from_deck(deck: InpDeck) -> ModelRecord:
             con_axis.append(axis)
             con_k.append(k)
             con_c.append(c)
+
+    # multi-point springs: an equation −u_1(spring node) + Σ g·u = 0, and the node's SPRING1/DASHPOT1
+    spring_kc: dict[int, list] = defaultdict(lambda: [0.0, 0.0])
+    for card in deck.springs:
+        if card.elset.upper().startswith("WT_SPRING_"):
+            for e in deck.elsets[card.elset].tolist():
+                spring_kc[int(enodes[e][1][0])][0 if card.kind == "SPRING" else 1] += card.value
+    sp_start, sp_node, sp_coeff, sp_k, sp_c = [0], [], [], [], []
+    for eq in deck.equations:
+        head = eq[0]
+        if head[0] not in spring_node_ids or head[1] != 1:
+            continue
+        rows: dict[int, np.ndarray] = {}
+        for n, d, c in eq[1:]:
+            rows.setdefault(node_index[n], np.zeros(3))[d - 1] += -c / head[2]
+        sp_node += list(rows)
+        sp_coeff += list(rows.values())
+        sp_start.append(len(sp_node))
+        k, c = spring_kc[head[0]]
+        sp_k.append(k)
+        sp_c.append(c)
 
     # absorbing faces
     from ..mesh import HEX_FACES
@@ -698,6 +764,11 @@ def model_record_from_deck(deck: InpDeck) -> ModelRecord:
         connector_axis=np.array(con_axis, dtype=np.int64),
         connector_stiffness=np.array(con_k, dtype=np.float64),
         connector_damping=np.array(con_c, dtype=np.float64),
+        spring_start=np.array(sp_start, dtype=np.int64),
+        spring_node=np.array(sp_node, dtype=np.int64),
+        spring_coeff=np.array(sp_coeff, dtype=np.float64).reshape(-1, 3),
+        spring_stiffness=np.array(sp_k, dtype=np.float64),
+        spring_damping=np.array(sp_c, dtype=np.float64),
         face_nodes=np.array(face_nodes, dtype=np.int64).reshape(-1, 4),
         face_owner=face_owner,
         face_impedance=impedance,

@@ -3,7 +3,8 @@
 Run-directory layout (file names are the constants below)::
 
     RUN_DIR/
-      model.npz        MODEL_FILE: mesh, materials, supports, connectors, absorbing faces (save_model)
+      model.npz        MODEL_FILE: mesh, materials, supports, connectors, springs, absorbing faces
+                       (save_model)
       snapshots.npz    SNAPSHOTS_FILE: times, node displacements, element stresses
                        (warptrack.io.snapshots.Snapshots.save)
       snapshots.usd    USD_FILE: written by ``warptrack export-usd``
@@ -26,6 +27,11 @@ key                        shape, dtype        meaning
 ``connector_axis``         [C] int64           0/1/2, or −1 for all three
 ``connector_stiffness``    [C] float64         [N/m]
 ``connector_damping``      [C] float64         [N·s/m]
+``spring_start``           [S+1] int64         multi-point spring s: entries start[s] … start[s+1]−1
+``spring_node``            [E] int64           node of each entry
+``spring_coeff``           [E, 3] float64      coefficient g of each entry (d_s = Σ g · u)
+``spring_stiffness``       [S] float64         [N/m] or [N·m/rad]
+``spring_damping``         [S] float64         [N·s/m] or [N·m·s/rad]
 ``face_nodes``             [F, 4] int64        absorbing faces (outward loops)
 ``face_owner``             [F] int64           owning hexahedron (−1 if not found)
 ``face_impedance``         [F, 2] float64      ρV_p, ρV_s [Pa·s/m]
@@ -64,6 +70,8 @@ class ModelRecord:
         connector_axis: 0/1/2 or −1 (all three), shape [C].
         connector_stiffness: [N/m], shape [C].
         connector_damping: [N·s/m], shape [C].
+        spring_start, spring_node, spring_coeff, spring_stiffness, spring_damping: the multi-point
+            springs (warptrack/springs.py), shapes [S+1], [E], [E, 3], [S], [S].
         face_nodes: absorbing faces as outward node loops, shape [F, 4].
         face_owner: owning hexahedron of each face (−1 if unknown), shape [F].
         face_impedance: (ρV_p, ρV_s) [Pa·s/m], shape [F, 2].
@@ -77,6 +85,11 @@ class ModelRecord:
     connector_axis: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     connector_stiffness: np.ndarray = field(default_factory=lambda: np.zeros(0))
     connector_damping: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    spring_start: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
+    spring_node: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    spring_coeff: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    spring_stiffness: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    spring_damping: np.ndarray = field(default_factory=lambda: np.zeros(0))
     face_nodes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), dtype=np.int64))
     face_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     face_impedance: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -85,6 +98,10 @@ class ModelRecord:
     @property
     def connector_count(self) -> int:
         return int(self.connector_nodes.shape[0])
+
+    @property
+    def spring_count(self) -> int:
+        return int(self.spring_stiffness.shape[0])
 
     @property
     def face_count(self) -> int:
@@ -109,6 +126,7 @@ class ModelRecord:
         host = model.host
         con = host["connectors"]
         fn = np.asarray(host["face_nodes"], dtype=np.int64).reshape(-1, 4)
+        springs = host["springs"]
         return cls(
             mesh=mesh,
             materials=list(model.materials),
@@ -117,6 +135,11 @@ class ModelRecord:
             connector_axis=np.asarray(host["connector_axis"], dtype=np.int64).reshape(-1),
             connector_stiffness=con[:, 2].astype(np.float64),
             connector_damping=con[:, 3].astype(np.float64),
+            spring_start=np.asarray(springs["start"], dtype=np.int64),
+            spring_node=np.asarray(springs["node"], dtype=np.int64),
+            spring_coeff=np.asarray(springs["coeff"], dtype=np.float64).reshape(-1, 3),
+            spring_stiffness=np.asarray(springs["stiffness"], dtype=np.float64),
+            spring_damping=np.asarray(springs["damping"], dtype=np.float64),
             face_nodes=fn,
             face_owner=find_face_owners(mesh, fn)[0],
             face_impedance=np.asarray(host["face_impedance"], dtype=np.float64).reshape(-1, 2),
@@ -197,6 +220,11 @@ def save_model(path, model) -> Path:
         connector_axis=rec.connector_axis,
         connector_stiffness=rec.connector_stiffness,
         connector_damping=rec.connector_damping,
+        spring_start=rec.spring_start,
+        spring_node=rec.spring_node,
+        spring_coeff=rec.spring_coeff,
+        spring_stiffness=rec.spring_stiffness,
+        spring_damping=rec.spring_damping,
         face_nodes=rec.face_nodes,
         face_owner=rec.face_owner,
         face_impedance=rec.face_impedance,
@@ -249,7 +277,8 @@ def load_model(path) -> ModelRecord:
         mesh, materials = _mesh_from(z)
         rec = ModelRecord(mesh=mesh, materials=materials, node_free=np.ones((mesh.node_count, 3)))
         for name in ("node_free", "connector_nodes", "connector_axis", "connector_stiffness",
-                     "connector_damping", "face_nodes", "face_owner", "face_impedance", "face_spring"):
+                     "connector_damping", "spring_start", "spring_node", "spring_coeff", "spring_stiffness",
+                     "spring_damping", "face_nodes", "face_owner", "face_impedance", "face_spring"):
             if name in z:
                 setattr(rec, name, z[name])
         return rec

@@ -41,6 +41,12 @@ class TrackGeometry:
             fasteners centred on the slab ((L_s − (n−1)·p)/2 = 0.2795).
         fastener_height: rail-foot bottom above the slab top [m] (0.03, rail pad and plate,
             typical). Must be > 0: the rail touches the slab only through the fasteners.
+        rail_pad_length: length along x of the rail pad under the rail foot [m] (0.169, WJ-7
+            fastener's rubber pad, 169 × 168 mm; NOTES.md). The distributed fastener
+            (``TrackOptions.fastener_model``) spreads its load over this length × the foot width.
+        baseplate_length, baseplate_width: the fastener's footprint on the slab along x and y
+            [m] (0.204 × 0.486, the WJ-7 iron base plate's insulating pad, 486 × 204 mm), centred
+            under the rail; it must lie on the slab and clear the neighbouring fastener.
         rail_spacing: distance between the two rail centres [m] (1.505; gauge 1.435 + head 0.07).
         rail_head_width, rail_head_height: head box [m] (0.073 × 0.033).
         rail_web_width, rail_web_height: web box [m] (0.022 × 0.126).
@@ -69,6 +75,9 @@ class TrackGeometry:
     fastener_spacing: float = 0.629
     fastener_edge_distance: float | None = None
     fastener_height: float = 0.03
+    rail_pad_length: float = 0.169
+    baseplate_length: float = 0.204
+    baseplate_width: float = 0.486
     rail_spacing: float = 1.505
     rail_head_width: float = 0.073
     rail_head_height: float = 0.033
@@ -94,7 +103,7 @@ class TrackGeometry:
 
         lengths = [
             "slab_length", "slab_width", "slab_thickness", "slab_gap", "fastener_spacing",
-            "fastener_height", "rail_spacing", "rail_head_width", "rail_head_height",
+            "fastener_height", "rail_pad_length", "baseplate_length", "baseplate_width", "rail_spacing", "rail_head_width", "rail_head_height",
             "rail_web_width", "rail_web_height", "rail_foot_width", "rail_foot_height",
             "ca_thickness", "boss_radius", "boss_height", "notch_radius", "base_width",
             "base_thickness", "subgrade_width", "surface_thickness", "bottom_thickness",
@@ -125,6 +134,13 @@ class TrackGeometry:
              f"({self.rail_spacing + self.rail_foot_width:.4g}, base_width) m")
         need(self.slab_width < self.base_width, "base_width", f"({self.slab_width}, subgrade_width) m")
         need(self.base_width < self.subgrade_width, "subgrade_width", f"({self.base_width}, inf) m")
+        need(self.rail_pad_length < self.fastener_spacing, "rail_pad_length", f"(0, {self.fastener_spacing}) m")
+        need(self.baseplate_length < self.fastener_spacing and self.baseplate_length / 2 < e,
+             "baseplate_length", f"(0, min(fastener_spacing, 2 * fastener edge distance = {2 * e:.4g})) m")
+        need(self.rail_spacing / 2 + self.baseplate_width / 2 < self.slab_width / 2
+             and self.baseplate_width < self.rail_spacing, "baseplate_width",
+             f"(0, min(slab_width - rail_spacing, rail_spacing) = "
+             f"{min(self.slab_width - self.rail_spacing, self.rail_spacing):.4g}) m")
         need(self.rail_web_width < self.rail_head_width and self.rail_web_width < self.rail_foot_width,
              "rail_web_width", "(0, min(rail_head_width, rail_foot_width)) m")
 

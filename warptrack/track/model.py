@@ -5,10 +5,19 @@ Supports and boundaries:
 * **Rail**: a separate hexahedral part ``fastener_height`` above the slab, carried only by the
   fastener connectors (no continuum contact with the slab). Its two ends have the longitudinal
   DOF fixed.
-* **Fasteners**: one spring–dashpot set per rail seat, between rail-foot bottom nodes and the
-  slab-top nodes right below them (same x, y). By default a fastener is spread over three node
-  pairs across the foot (rail centre and ± half the foot width) with weights 1/4, 1/2, 1/4 (the
-  trapezoidal rule over the foot), which also gives the rail a roll support; ``fastener_spread=0``
+* **Fasteners** (``fastener_model``): one spring–dashpot set per rail seat.
+  ``"distributed"`` (default): the rail pad as a uniform elastic layer between two distributing
+  couplings (warptrack/springs.py): on the rail, the foot bottom over the pad length
+  (``rail_pad_length`` × foot width); on the slab, the base plate's footprint
+  (``baseplate_length`` × ``baseplate_width``), each with the consistent weights of a uniform
+  pressure. Six multi-point springs join the two ends' translations (x, y, z: the fastener's
+  longitudinal, lateral and vertical stiffness and damping) and rotations (roll, pitch, yaw: the
+  same pad's k b²/12 and k L²/12 over its width b and length L). The load reaches rail and slab as
+  a pressure over the fastener's real footprint, so the displacement under it converges with the
+  mesh; a point load indents a solid without bound (benchmarks/NOTES.md §12).
+  ``"point"``: node pairs between rail-foot bottom nodes and the slab-top nodes right below them
+  (same x, y), spread over three pairs across the foot (rail centre and ± ``fastener_spread``)
+  with weights 1/4, 1/2, 1/4, which also gives the rail a roll support; ``fastener_spread=0``
   uses a single pair. Each pair has three connectors (x, y, z) with the fastener's longitudinal,
   lateral and vertical stiffness and damping times the pair's weight.
 * **Layers** (slab, CA mortar, base, subgrade layers, lug boss on the base) are tied by shared
@@ -33,11 +42,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..builder import HourglassSettings, ModelBuilder
+from ..springs import coupling_rows, rectangle_weights
 from .geometry import TrackGeometry
 from .materials import TrackMaterials, track_materials
 from .mesh import MeshCheck, MeshPreset, TrackMesh, build_track_mesh, check_element_size, get_preset
 
 LATERAL_MODES = ("absorbing", "roller", "fixed", "free")
+FASTENER_MODELS = ("distributed", "point")
 
 #: Part names of the track model (element and node sets of these names exist in the mesh).
 PART_NAMES = ("rail", "slab", "ca_mortar", "lug_boss", "base", "subgrade_surface", "subgrade_bottom",
@@ -56,7 +67,10 @@ class TrackOptions:
         fastener_lateral_stiffness, fastener_longitudinal_stiffness: per fastener [N/m]
             (3e7 and 2e7, typical; not in the paper).
         fastener_lateral_damping, fastener_longitudinal_damping: per fastener [N·s/m] (7.5e4, typical).
-        fastener_spread: lateral offset of the outer node pairs from the rail centre [m];
+        fastener_model: ``"distributed"`` (default: pad and base-plate footprints) or
+            ``"point"`` (node pairs under the rail centre line); see the module docstring.
+        fastener_spread: lateral offset of the outer node pairs from the rail centre [m] (point
+            fastener; it also places the mesh's y lines at the foot edges);
             None: half the foot width; 0: a single node pair per fastener.
         lateral_boundary: subgrade sides: "absorbing", "roller", "fixed" or "free".
         absorbing_springs: add the viscous-spring boundary's springs to the absorbing faces.
@@ -75,6 +89,7 @@ class TrackOptions:
     fastener_lateral_damping: float = 7.5e4
     fastener_longitudinal_stiffness: float = 2.0e7
     fastener_longitudinal_damping: float = 7.5e4
+    fastener_model: str = "distributed"
     fastener_spread: float | None = None
     lateral_boundary: str = "absorbing"
     absorbing_springs: bool = True
@@ -95,6 +110,8 @@ class TrackOptions:
             v = getattr(self, n)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"TrackOptions.{n} = {v} is outside [0, inf)")
+        if self.fastener_model not in FASTENER_MODELS:
+            raise ValueError(f"TrackOptions.fastener_model = {self.fastener_model!r} is not one of {FASTENER_MODELS}")
         if self.lateral_boundary not in LATERAL_MODES:
             raise ValueError(f"TrackOptions.lateral_boundary = {self.lateral_boundary!r} is not one of {LATERAL_MODES}")
         if self.ring not in ("gap", "soft"):
@@ -131,9 +148,15 @@ class TrackInfo:
         fastener_x [m], fastener_rail (index into ``rails``), fastener_slab (0-based),
         fastener_position (0-based on its slab): shape [F], F = rails × slabs × fasteners per slab,
             sorted by rail, then x.
-        fastener_rail_nodes, fastener_slab_nodes: node pairs, shape [F, P].
+        fastener_rail_nodes, fastener_slab_nodes: node pairs of the point fastener, shape [F, P]
+            (P = 0 for the distributed one).
         fastener_weights: share of each pair, shape [P], sums to 1.
-        fastener_connectors: connector ids, shape [F, P, 3] (x, y, z components).
+        fastener_connectors: connector ids of the point fastener, shape [F, P, 3] (x, y, z).
+        fastener_springs: spring ids of the distributed fastener, shape [F, 6] (x, y, z, roll,
+            pitch, yaw; −1 where that stiffness and damping are 0), or shape [F, 0].
+        fastener_rail_footprint, fastener_slab_footprint: the distributed fastener's coupling
+            nodes and weights (Σ = 1) on the rail foot and the slab top, [(ids, weights)] per
+            fastener (empty for the point fastener).
         boss_area_deficit: relative area deficit of the lug-boss polygon against π r² [-].
         end_nodes, rail_end_nodes, symmetry_nodes: nodes with fixed DOFs.
         absorbing_face_count: faces on the absorbing boundary.
@@ -154,6 +177,9 @@ class TrackInfo:
     fastener_slab_nodes: np.ndarray
     fastener_weights: np.ndarray
     fastener_connectors: np.ndarray
+    fastener_springs: np.ndarray
+    fastener_rail_footprint: list
+    fastener_slab_footprint: list
     boss_area_deficit: float
     end_nodes: np.ndarray
     rail_end_nodes: np.ndarray
@@ -244,18 +270,25 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
 
     # fasteners
     s = g.rail_foot_width / 2 if options.fastener_spread is None else float(options.fastener_spread)
+    point = options.fastener_model == "point"
     offsets, weights = (np.array([-s, 0.0, s]), np.array([0.25, 0.5, 0.25])) if s > 0 else (np.zeros(1), np.ones(1))
+    if not point:
+        offsets, weights = np.zeros(0), np.zeros(0)
     k_axes = (options.fastener_longitudinal_stiffness, options.fastener_lateral_stiffness,
               options.fastener_vertical_stiffness)
     c_axes = (options.fastener_longitudinal_damping, options.fastener_lateral_damping,
               options.fastener_vertical_damping)
     fx = g.fastener_x
     nf = fx.size
-    f_x, f_rail, f_slab, f_pos, f_rn, f_sn, f_con = [], [], [], [], [], [], []
+    f_x, f_rail, f_slab, f_pos, f_rn, f_sn, f_con, f_spr = [], [], [], [], [], [], [], []
+    rail_fp, slab_fp = [], []
+    if not point:
+        rail_faces = _faces_of(mesh, "rail", 2, g.z_rail_bottom, tol)
+        slab_faces = _faces_of(mesh, "slab", 2, g.z_slab_top, tol)
     for ri, rl in enumerate(rails):
         xx = fx.ravel()
-        pts_y = rl.y + offsets
         P = len(offsets)
+        pts_y = rl.y + offsets
         rail_pts = np.stack([np.repeat(xx, P), np.tile(pts_y, nf), np.full(nf * P, g.z_rail_bottom)], axis=1)
         slab_pts = rail_pts.copy()
         slab_pts[:, 2] = g.z_slab_top
@@ -267,6 +300,15 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
                 for ax in range(3):
                     con[f, p, ax] = b.add_connector(int(rn[f, p]), int(sn[f, p]), stiffness=k_axes[ax] * weights[p],
                                                     damping=c_axes[ax] * weights[p], axis=ax)
+        spr = np.zeros((nf, 0 if point else 6), dtype=np.int64)
+        for f in range(0 if point else nf):
+            rail_end = _footprint(mesh.nodes, rail_faces, xx[f], rl.y, g.rail_pad_length, g.rail_foot_width,
+                                  "rail pad")
+            slab_end = _footprint(mesh.nodes, slab_faces, xx[f], rl.y, g.baseplate_length, g.baseplate_width,
+                                  "base plate")
+            rail_fp.append(rail_end)
+            slab_fp.append(slab_end)
+            spr[f] = _add_distributed_fastener(b, mesh.nodes, rail_end, slab_end, options, g)
         f_x.append(xx)
         f_rail.append(np.full(nf, ri))
         f_slab.append(np.repeat(np.arange(g.slab_count), g.fasteners_per_slab))
@@ -274,6 +316,7 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
         f_rn.append(rn)
         f_sn.append(sn)
         f_con.append(con)
+        f_spr.append(spr)
 
     # supports
     x, y, z = mesh.nodes.T
@@ -324,10 +367,62 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
         fastener_slab=np.concatenate(f_slab), fastener_position=np.concatenate(f_pos),
         fastener_rail_nodes=np.concatenate(f_rn), fastener_slab_nodes=np.concatenate(f_sn),
         fastener_weights=weights, fastener_connectors=np.concatenate(f_con),
+        fastener_springs=np.concatenate(f_spr), fastener_rail_footprint=rail_fp,
+        fastener_slab_footprint=slab_fp,
         boss_area_deficit=tm.boss_area_deficit, end_nodes=end_nodes, rail_end_nodes=rail_end_nodes,
         symmetry_nodes=symmetry_nodes, absorbing_face_count=faces, mesh_findings=findings, track_mesh=tm,
     )
     return b, info
+
+
+def _faces_of(mesh, part: str, axis: int, value: float, tol: float) -> np.ndarray:
+    """Boundary faces (F, 4) of ``part``'s elements on the plane x[axis] = value [m]."""
+    faces, owner = mesh.faces_on_plane(axis, value, tol)
+    return faces[np.isin(owner, mesh.hex_set(part))]
+
+
+def _footprint(nodes, faces, x: float, y: float, length: float, width: float, what: str):
+    """Coupling nodes and weights (normalised to Σ = 1) of the rectangle ``length`` × ``width``
+    [m] centred at (x, y) on ``faces``; an error names the footprint if the surface does not
+    cover it."""
+    ids, w, covered = rectangle_weights(nodes, faces, (x - length / 2, x + length / 2),
+                                        (y - width / 2, y + width / 2))
+    if abs(covered - 1.0) > FOOTPRINT_COVER_TOL:
+        raise ValueError(f"the {what} footprint {length} x {width} m at x = {x:.4f}, y = {y:.4f} m is "
+                         f"only {100 * covered:.2f} % on its surface")
+    return ids, w / w.sum()
+
+
+#: A footprint must lie on its surface: covered area / footprint area within 1 ± this (the
+#: quadtree of a non-rectangular face decides its last cells, 2^−7 of the face, by their
+#: midpoint: 2e-4 of the coarse preset's base plate near a slab end).
+FOOTPRINT_COVER_TOL = 1e-3
+
+
+def _add_distributed_fastener(b, nodes, rail_end, slab_end, options, g) -> np.ndarray:
+    """Six multi-point springs (x, y, z, roll, pitch, yaw) from the rail coupling to the slab
+    coupling: d = (slab end) − (rail end) for each of the six coupling rows. Stiffness and damping:
+    the fastener's longitudinal, lateral and vertical values; roll k_z b²/12, pitch k_z L²/12 and
+    yaw (k_y L² + k_x b²)/12 of a uniform pad of width b (the foot) and length L (the pad).
+    Returns the spring ids (−1 where stiffness and damping are both 0)."""
+    (rn, rw), (sn, sw) = rail_end, slab_end
+    rows_r = coupling_rows(nodes[rn], rw)
+    rows_s = coupling_rows(nodes[sn], sw)
+    kx, ky, kz = (options.fastener_longitudinal_stiffness, options.fastener_lateral_stiffness,
+                  options.fastener_vertical_stiffness)
+    cx, cy, cz = (options.fastener_longitudinal_damping, options.fastener_lateral_damping,
+                  options.fastener_vertical_damping)
+    wb, L = g.rail_foot_width, g.rail_pad_length
+    k = [kx, ky, kz, kz * wb ** 2 / 12, kz * L ** 2 / 12, (ky * L ** 2 + kx * wb ** 2) / 12]
+    c = [cx, cy, cz, cz * wb ** 2 / 12, cz * L ** 2 / 12, (cy * L ** 2 + cx * wb ** 2) / 12]
+    ids = np.full(6, -1, dtype=np.int64)
+    both = np.concatenate([rn, sn])
+    for a in range(6):
+        if k[a] == 0 and c[a] == 0:
+            continue
+        coeff = np.concatenate([-rows_r[a], rows_s[a]])
+        ids[a] = b.add_spring(both, coeff, stiffness=k[a], damping=c[a])
+    return ids
 
 
 def build_track_model(geometry: TrackGeometry | None = None, materials: TrackMaterials | None = None,

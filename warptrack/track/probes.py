@@ -2,7 +2,7 @@
 
 * :func:`paper_probe`: the paper's point, the 4th fastener of the 11th slab (1-based, as the
   paper counts): rail, slab, CA mortar (top and bottom, and its element) and base nodes under the
-  fastener on the rail centre line, and the fastener's connectors.
+  fastener on the rail centre line, and the fastener's connectors or springs.
 * :func:`ca_mortar_profile`: CA mortar nodes and elements from the slab centre to the slab end
   (Figure 18): the slab centre, every fastener on the way and the slab end.
 * :func:`probe_point`: any point: the nearest node (of a part, optionally) and the element that
@@ -47,7 +47,9 @@ class PaperProbe:
             the fastener (ca_top_node is the slab's bottom node, ca_bottom_node the base's top node:
             the layers are tied).
         ca_element, ca_elements: the chosen CA mortar element and all around the line.
-        fastener_index: row in TrackInfo.fastener_*; fastener_connectors [P, 3]; vertical_connectors [P].
+        fastener_index: row in TrackInfo.fastener_*; fastener_connectors [P, 3]; vertical_connectors [P]
+            (point fastener; empty for the distributed one); fastener_springs [6] and
+            vertical_springs [1] (distributed fastener; empty for the point one).
     """
 
     slab: int
@@ -65,6 +67,8 @@ class PaperProbe:
     fastener_index: int
     fastener_connectors: np.ndarray
     vertical_connectors: np.ndarray
+    fastener_springs: np.ndarray
+    vertical_springs: np.ndarray
 
 
 @dataclass
@@ -173,6 +177,7 @@ def paper_probe(model_or_mesh, info, slab: int = 11, fastener: int = 4, rail: in
         base_top_node=_node_on(mesh, "base", x, y, g.z_base_top),
         ca_element=el, ca_elements=around, fastener_index=k,
         fastener_connectors=info.fastener_connectors[k], vertical_connectors=info.fastener_connectors[k, :, 2],
+        fastener_springs=info.fastener_springs[k], vertical_springs=info.fastener_springs[k, 2:3],
     )
 
 

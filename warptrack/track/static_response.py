@@ -47,12 +47,13 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     Returns:
         {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
         keys of :data:`RESPONSE_KEYS` (downward displacement and compressive stress positive):
-        rail foot, rail-top node, slab top (where the fastener connectors act), slab bottom and
+        rail foot, rail-top node, slab top (at the fastener's centre), slab bottom and
         base top displacement [mm] on the probe's vertical line, the CA mortar probe element's
         vertical stress [kPa], the probe fastener's vertical force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
         held along x only, so the fasteners carry all of it).
     """
     from ..coupling import RailTopLine, scatter_line_load
+    from ..springs import spring_matrix
     from ..static import assemble_stiffness, prony_factor, solve_direct
     from ..vehicle import PAPER_VEHICLE, static_wheel_loads
     from .geometry import TrackGeometry
@@ -99,13 +100,19 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     mu = m.shear_modulus * fac[1]
     grads = model.geometry.b[e]  # mean shape-function gradients [1/m], [8, 3]
     con = model.host["connectors"]
+    springs = model.host["springs"]
+    G = spring_matrix(springs, N)
     vertical = np.asarray(info.fastener_connectors)[..., 2].ravel()
+    vertical_springs = np.asarray(info.fastener_springs)[:, 2:3].ravel()
 
-    def spring_force(u, ids) -> float:
-        """Σ k (u_a − u_b)_z over the connectors ``ids`` (b = −1: ground) [N]."""
+    def spring_force(u, ids, spring_ids=()) -> float:
+        """Σ k (u_a − u_b)_z over the connectors ``ids`` (b = −1: ground) plus Σ k_s (G u)_s over
+        the multi-point springs ``spring_ids`` [N]."""
         ids = np.atleast_1d(ids).astype(np.int64)
         a, b = con[ids, 0].astype(np.int64), con[ids, 1].astype(np.int64)
-        return float(np.sum(con[ids, 2] * (u[a, 2] - np.where(b >= 0, u[np.maximum(b, 0), 2], 0.0))))
+        f = float(np.sum(con[ids, 2] * (u[a, 2] - np.where(b >= 0, u[np.maximum(b, 0), 2], 0.0))))
+        s = np.atleast_1d(spring_ids).astype(np.int64)
+        return f + float(np.sum(springs["stiffness"][s] * (G[s] @ u.ravel())))
 
     out = {"elements": int(model.hex_count), "nodes": int(N), "dofs": int(free.sum()),
            "build_s": t1 - t0, "solve_s": t2 - t1, "wheel_load_N": wheel_load, "cases": {}}
@@ -122,7 +129,7 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
             "slab_bottom_displacement_mm": float(-1e3 * u[probe.ca_top_node, 2]),
             "base_displacement_mm": float(-1e3 * u[probe.base_top_node, 2]),
             "ca_mortar_stress_kPa": -1e-3 * szz,
-            "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors)),
-            "fastener_total_force_kN": 1e-3 * abs(spring_force(u, vertical)),
+            "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors, probe.vertical_springs)),
+            "fastener_total_force_kN": 1e-3 * abs(spring_force(u, vertical, vertical_springs)),
         }
     return out
