@@ -42,10 +42,11 @@ class TrackGeometry:
         fastener_height: rail-foot bottom above the slab top [m] (0.03, rail pad and plate,
             typical). Must be > 0: the rail touches the slab only through the fasteners.
         rail_pad_length: length along x of the rail pad under the rail foot [m] (0.169, WJ-7
-            fastener's rubber pad, 169 × 168 mm; NOTES.md). The distributed fastener
+            fastener's rubber pad, 169 × 168 × 12 mm, WJ-7 product data). The distributed fastener
             (``TrackOptions.fastener_model``) spreads its load over this length × the foot width.
         baseplate_length, baseplate_width: the fastener's footprint on the slab along x and y
-            [m] (0.204 × 0.486, the WJ-7 iron base plate's insulating pad, 486 × 204 mm), centred
+            [m] (0.204 × 0.486, the insulating pad under the WJ-7 iron base plate, 486 × 204 × 5 mm,
+            WJ-7 product data; WJ-7 is a fastener for slab tracks such as CRTS I), centred
             under the rail; it must lie on the slab and clear the neighbouring fastener.
         rail_spacing: distance between the two rail centres [m] (1.505; gauge 1.435 + head 0.07).
         rail_head_width, rail_head_height: head box [m] (0.073 × 0.033).
