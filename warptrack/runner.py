@@ -375,7 +375,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         echo(f"note: model.npz not written ({exc})")
     mem = model.memory_bytes()
     echo(f"warptrack run: {model.hex_count} hexahedra, {model.node_count} nodes, "
-         f"{model.connector_count} connectors, {model.face_count} absorbing faces; dt = {sc.dt:.3e} s, "
+         f"{model.connector_count} connectors, {model.spring_count} springs, {model.face_count} absorbing faces; "
+         f"dt = {sc.dt:.3e} s, "
          f"{sc.steps} steps ({sc.steps * sc.dt:.3f} s simulated); device {model.device}; "
          f"model {mem / 2**20:.1f} MiB")
     a = model.state(record_stress=True)
@@ -457,6 +458,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         **{k: maxima.get(k) for k in sc_mod.SUMMARY_KEYS},
         "ca_mortar_profile": maxima.get("ca_mortar_profile"),
         "elements": model.hex_count, "nodes": model.node_count, "connectors": model.connector_count,
+        "springs": model.spring_count,
         "absorbing_faces": model.face_count, "element_classes": getattr(model, "class_count", None),
         "dt_s": sc.dt, "steps": sc.steps, "steps_done": loop["steps_done"],
         "simulated_s": loop["steps_done"] * sc.dt, "device": str(model.device),

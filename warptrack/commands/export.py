@@ -97,5 +97,5 @@ def run_export_inp(args: argparse.Namespace) -> int:
     record = results.load_model(model_path)
     write_inp(args.out, record, dialect=args.dialect)
     print(f"wrote {args.out} ({record.mesh.node_count} nodes, {record.mesh.hex_count} elements, "
-          f"{record.connector_count} connectors, {record.face_count} absorbing faces)")
+          f"{record.connector_count} connectors, {record.spring_count} springs, {record.face_count} absorbing faces)")
     return 0
