@@ -153,9 +153,10 @@ def node_set_of(model, node: int) -> str:
     return ", ".join(names) or "all"
 
 
-#: Checkpoint layout: 2 since the Prony histories became slot-major (benchmarks/NOTES.md §9); a
+#: Checkpoint layout: 2 since the Prony histories became slot-major (benchmarks/NOTES.md §9), 3
+#: since the state carries the multi-point springs (the distributed fastener, NOTES.md §12); a
 #: checkpoint of another layout is refused, not misread.
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3
 
 
 def save_checkpoint(path: Path, step: int, state, history: np.ndarray) -> None:
@@ -173,7 +174,8 @@ def load_checkpoint(path: Path):
         fmt = int(f["format"]) if "format" in f.files else 1
         if fmt != CHECKPOINT_FORMAT:
             raise ValueError(f"{path}: checkpoint format {fmt}, this warptrack reads format "
-                             f"{CHECKPOINT_FORMAT} only (its Prony history layout differs): rerun without --resume")
+                             f"{CHECKPOINT_FORMAT} only (its state layout differs: Prony histories, springs): "
+                             "rerun without --resume")
         state = {k[len("state/"):]: f[k] for k in f.files if k.startswith("state/")}
         return int(f["step"]), state, f["history"]
 
