@@ -745,7 +745,6 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     N = model.node_count
     prony_in, prony_out = solver._zero_prony, solver._scratch_prony  # dt = inf: no history
     x_dev = wp.zeros(N, dtype=wp.vec3, device=d)
-    zero = wp.zeros(N, dtype=wp.vec3, device=d)
     out = wp.zeros(N, dtype=wp.vec3, device=d)
     free = model.host["node_free"]
 
@@ -756,7 +755,7 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
             x_dev.assign(u_np.astype(np.float32))
             u_dev = x_dev
         out.zero_()
-        solver.static_forces(u_dev, zero, prony_in, prony_out, out, math.inf, u_lo)
+        solver.static_forces(u_dev, solver._zero_nodes, prony_in, prony_out, out, math.inf, u_lo)
         return out.numpy().astype(np.float64) * free
 
     f_ext = np.zeros((N, 3))

@@ -580,8 +580,8 @@ class ExplicitSolver:
             iters, resid, atol = self._cg_solve(wpl, matvec, s, N, tol, maxiter)
             cg_resid = resid
             if math.isinf(dt):
-                iters, resid, refinements = self._refine_cg(wpl, matvec, internal, s, N, state_in,
-                                                            state_out, tol, maxiter, iters)
+                iters, resid, refinements = self._refine_cg(wpl, matvec, s, N, state_in, state_out, tol,
+                                                            maxiter, iters)
             else:
                 wp.launch(k_linalg.add_increment, dim=N, inputs=[state_in.node_u, state_in.node_u_lo, s["du"]],
                           outputs=[state_out.node_u, state_out.node_u_lo], device=d)
@@ -600,14 +600,14 @@ class ExplicitSolver:
             out["cg_residual"] = float(cg_resid)
         return out
 
-    def _internal_force_host(self, internal, s, u, u_lo=None) -> np.ndarray:
+    def _internal_force_host(self, s, u, u_lo=None) -> np.ndarray:
         """Σ of the internal forces at displacement ``u`` (+ remainder ``u_lo`` if given, as the
         explicit step reads it), at rest, fully relaxed [N] (host copy, float64)."""
         s["Ax"].zero_()
-        internal(u, self._zero_nodes, self._zero_prony, self._scratch_prony, s["Ax"], u_lo=u_lo)
+        self.static_forces(u, self._zero_nodes, self._zero_prony, self._scratch_prony, s["Ax"], math.inf, u_lo)
         return s["Ax"].numpy().astype(np.float64)
 
-    def _refine_cg(self, wpl, matvec, internal, s, N, state_in, state_out, tol, maxiter, iters):
+    def _refine_cg(self, wpl, matvec, s, N, state_in, state_out, tol, maxiter, iters):
         """Mixed-precision iterative refinement of a fully relaxed (dt = inf) CG solve.
 
         The float32 CG's solution carries rounding noise of ~1e-7 of u, and the stiff, light rail
@@ -626,13 +626,13 @@ class ExplicitSolver:
         free = self.model.host["node_free"]
         rhs = s["rhs"].numpy().astype(np.float64)
         b_norm = float(np.linalg.norm(rhs))
-        f_ext = rhs - self._internal_force_host(internal, s, state_in.node_u, state_in.node_u_lo)
+        f_ext = rhs - self._internal_force_host(s, state_in.node_u, state_in.node_u_lo)
         u_in = state_in.displacement()
         u64 = u_in + s["du"].numpy().astype(np.float64)
         rounds, last = 0, math.inf
         while True:
             state_out.set_displacement(u64)
-            r = (f_ext + self._internal_force_host(internal, s, state_out.node_u, state_out.node_u_lo)) * free
+            r = (f_ext + self._internal_force_host(s, state_out.node_u, state_out.node_u_lo)) * free
             resid = float(np.linalg.norm(r))
             if not math.isfinite(resid):  # e.g. a singular model: reported, not refined
                 break
