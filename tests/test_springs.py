@@ -24,6 +24,16 @@ from warptrack.static import assemble_stiffness
 FLOAT32_FORCE_TOL = 1e-6
 #: float64 identities on O(1) data
 ROUNDING = 1e-12
+#: K·u against the float32 kernels over elements and springs (as tests/test_static.py: ~100
+#: float32 roundings per force)
+FLOAT32_OPERATOR_TOL = 1e-5
+#: measured period against the discrete frequency: zero crossings interpolated linearly at 16
+#: samples per period (the curve is near-linear there) and the soft elements' residual stiffness
+PERIOD_RTOL = 1e-3
+#: the scheme's period shortening at ωΔt = 0.4 is 0.67 %: the measurement must resolve it
+SHORTENING_MIN = 5e-3
+#: the quadtree's resolution on skewed faces: cut cells of 2^-7 of a face decided by midpoint
+QUADTREE_TOL = 5e-3
 
 
 def _block(device, soft=False):
@@ -67,7 +77,7 @@ def test_spring_forces_are_the_host_matrix(device):
     f_static = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
     solver.static_forces(s.node_u, s.node_u, solver._zero_prony, solver._scratch_prony, f_static)
     Ku = K @ u32
-    np.testing.assert_allclose(f_static.numpy().ravel(), -Ku, rtol=0, atol=1e-5 * np.abs(Ku).max())
+    np.testing.assert_allclose(f_static.numpy().ravel(), -Ku, rtol=0, atol=FLOAT32_OPERATOR_TOL * np.abs(Ku).max())
 
 
 def test_lone_spring_oscillates_at_its_frequency(device):
@@ -109,8 +119,8 @@ def test_lone_spring_oscillates_at_its_frequency(device):
     tc = t[i] + d[i] / (d[i] - d[i + 1]) * dt
     period = float(np.mean(np.diff(tc)))
     expected = 2 * math.pi / (2 / dt * math.asin(omega * dt / 2))
-    assert period == pytest.approx(expected, rel=1e-3)
-    assert abs(period / (2 * math.pi / omega) - 1) > 5e-3  # resolves the scheme's shortening
+    assert period == pytest.approx(expected, rel=PERIOD_RTOL)
+    assert abs(period / (2 * math.pi / omega) - 1) > SHORTENING_MIN
     e0 = 0.5 * k * float((G @ u0.ravel())[0]) ** 2
     assert np.all(np.abs(np.array(energies[1:]) - e0) < (omega * dt) ** 2 * e0)
 
@@ -150,8 +160,8 @@ def test_rectangle_weights_on_skewed_quads():
     faces = np.array([[idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]]
                       for i in range(4) for j in range(3)])
     ids, w, cover = rectangle_weights(nodes, faces, (0.3, 2.9), (0.6, 1.7))
-    assert cover == pytest.approx(1.0, abs=5e-3)
-    np.testing.assert_allclose(w @ nodes[ids, :2] / w.sum(), (1.6, 1.15), atol=5e-3)
+    assert cover == pytest.approx(1.0, abs=QUADTREE_TOL)
+    np.testing.assert_allclose(w @ nodes[ids, :2] / w.sum(), (1.6, 1.15), atol=QUADTREE_TOL)
 
 
 def test_coupling_rows_recover_rigid_motion():

@@ -30,6 +30,10 @@ DIVERGING_RATIO = 0.9
 #: reactions: its changes under rail refinement are below this fraction of its value (measured
 #: 0.12–0.19 % per halving, coarse preset; the head node's grow from 0.9 to 1.3 %).
 FOOT_CHANGE_RTOL = 0.003
+#: ... and below this fraction of the head node's changes (measured 0.09–0.16): the foot is not
+#: following the head's indentation. The point fastener's foot fails both bounds at the first
+#: halvings (changes 0.65 %, 0.45 % of the value, 0.41 and 0.27 of the head's).
+FOOT_TO_HEAD_MAX = 0.2
 
 
 def _response(preset, fastener_model="distributed"):
@@ -88,7 +92,7 @@ def test_rail_foot_converges_rail_head_node_does_not(fastener_model):
         assert d_foot[2] / d_foot[1] < CONVERGING_RATIO
     else:
         assert np.all(d_foot < FOOT_CHANGE_RTOL * np.asarray(foot[1:]))
-        assert np.all(d_foot < 0.2 * d_head) and d_foot[-1] < d_foot[0]
+        assert np.all(d_foot < FOOT_TO_HEAD_MAX * d_head) and d_foot[-1] < d_foot[0]
 
 
 def test_static_wheel_response_rejects_bad_input():
