@@ -255,3 +255,49 @@ def test_short_model_warns_of_the_wheel_landing_on_the_rail_end():
 
     with pytest.warns(UserWarning, match=r"track\.slabs >= 11"):
         build_scenario(load_case(None, {"track.slabs": 7}))
+
+
+#: block against gather assembly in a whole run, per probe history, relative to its largest value
+BLOCK_RUN_RTOL = 1e-5
+"""The two sum each node's element forces in another grouping (float32 summation-order rounding,
+~5e-7 of a force); over the ~1,300 steps of the short run such differences add up without
+growing (a stable, lightly nonlinear system: Hertz contact), and 1e-5 of each history's largest
+magnitude bounds them with margin, as in tests/test_assembly.py. Relative to the history, not to
+a summary maximum: the CA mortar stress maximum is an increment over the preload (a few Pa in this
+short run, against kPa of preload), which carries the preload's rounding. Velocity histories
+(``v:``, ``car_body_v*``) and the fastener spring's force (``f:``, which holds its dashpot's
+c·v) are not compared: at rest under the preload the velocities hold rounding noise (a force
+rounding of 1e-7 of a kN-sized element force on a 0.1 kg rail node, accumulated over the run,
+is ~1e-6 m/s), which two summation orders do not share."""
+
+
+#: the wheel-rail forces against the same bound: a Hertz force q = (δ/G)^1.5 moves by 1.5 δu/δ, and
+#: the approach δ (~0.09 mm at 71 kN) is ~1/13 of the rail displacement u (~1.2 mm) whose
+#: rounding δu the bound above covers: 1.5 × 13 ≈ 20 times it
+WHEEL_FORCE_RTOL = 20 * BLOCK_RUN_RTOL
+
+
+def test_block_assembly_runs_the_case_like_the_gather(device, run_dir, tmp_path):
+    """`warptrack run --set solver.force_assembly=block` (chunks of one element on the CPU, of 128
+    on CUDA) records the default run's displacement, stress and force histories (rail, slab, CA
+    mortar, base, wheel-rail forces, car body) within float32 summation-order rounding
+    (BLOCK_RUN_RTOL; the wheel-rail forces WHEEL_FORCE_RTOL)."""
+    ref = run_dir
+    if device != "cpu":
+        ref = tmp_path / "gather"
+        assert main(["run", "--out", str(ref), *SMALL, "--device", device]) == 0
+    out = tmp_path / "block"
+    assert main(["run", "--out", str(out), *SMALL, "--device", device,
+                 "--set", "solver.force_assembly=block"]) == 0
+    b = json.loads((out / "summary.json").read_text())
+    assert b["status"] == "completed"
+    ha, hb = np.load(ref / "histories.npz"), np.load(out / "histories.npz")
+    assert list(ha["columns"]) == list(hb["columns"])
+    da, db = ha["data"], hb["data"]
+    assert da.shape == db.shape
+    for j, name in enumerate(ha["columns"]):
+        if name.startswith(("v:", "f:", "car_body_v")):
+            continue
+        scale = np.abs(da[:, j]).max()
+        tol = WHEEL_FORCE_RTOL if name.startswith("wheel_force") else BLOCK_RUN_RTOL
+        np.testing.assert_allclose(db[:, j], da[:, j], rtol=0, atol=tol * scale, err_msg=str(name))
