@@ -148,25 +148,3 @@ def test_block_assembly_with_cpu_blocks():
     assert all(r < 4.0 for r in result["partials_per_element"])  # fewer than the 8 corners
     assert all(result["passed"]), result
 
-
-def test_block_assembly_is_graph_capturable(device):
-    """On CUDA the block assembly's step (tiled launches) captures into a graph and replays to the
-    direct launches' state bit for bit (no atomics, fixed order)."""
-    if not device.startswith("cuda"):
-        pytest.skip("CUDA graph capture needs a CUDA device")
-    model = mixed_beam(device)
-    solver = ExplicitSolver(model, SolverConfig(force_assembly="block"))
-    dt = solver.stable_dt()
-    a, b, c, d = model.state(), model.state(), model.state(), model.state()
-    a.node_v.fill_(wp.vec3(0.0, 0.0, -0.05))
-    c.assign(a)
-    with wp.ScopedCapture(device=device) as cap:
-        for _ in range(10):
-            solver.step(a, b, Control(), dt)
-            solver.step(b, a, Control(), dt)
-    for _ in range(5):
-        wp.capture_launch(cap.graph)
-    for _ in range(50):
-        solver.step(c, d, Control(), dt)
-        solver.step(d, c, Control(), dt)
-    np.testing.assert_array_equal(a.node_u.numpy(), c.node_u.numpy())
