@@ -56,18 +56,16 @@ def copy_bandwidth(device, nbytes=1 << 28) -> float:
     return 2 * nbytes * reps / (time.perf_counter() - t0)
 
 
-def element_bytes(model, assembly: str = "gather", partials: int = 0) -> int:
+def element_bytes(model, assembly: str = "gather") -> int:
     """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
     Prony offset read (40 B) and, with ``assembly="gather"``, 8 corner forces written (96 B);
-    with ``"block"`` the ``partials`` partial sums written (12 B each) and the plan read (a 4 B
-    start per partial, a 2 B corner code per element corner: 16 B per element);
     per node u, its remainder and v read once (36 B); Prony histories read and written (2 × 24 B
     per used slot, :func:`prony_slots_used`); the per-class data (a few hundred classes) stays in cache and is not counted.
     With ``"atomic"`` the forces are added to the nodal buffer in the L2 cache; that buffer's
     DRAM traffic is the integrator's (it reads and clears it)."""
     M, N = model.hex_count, model.node_count
-    assembly_bytes = {"gather": M * 96, "block": partials * (12 + 4) + M * 16}.get(assembly, 0)
-    return M * 40 + assembly_bytes + N * 36 + prony_slots_used(model) * 24 * 2
+    corner = 96 if assembly == "gather" else 0
+    return M * (40 + corner) + N * 36 + prony_slots_used(model) * 24 * 2
 
 
 def prony_slots_used(model) -> int:
@@ -77,16 +75,14 @@ def prony_slots_used(model) -> int:
     return int(3 * terms[np.asarray(model.mesh.hex_material)].sum())
 
 
-def step_bytes(model, assembly: str = "gather", partials: int = 0) -> int:
+def step_bytes(model, assembly: str = "gather") -> int:
     """Compulsory bytes of a whole step: the element pass, then the integrator: with
     ``assembly="gather"`` the corner forces (96 B) and incidence (32 B) per element and the 4 B
-    start of each node's incidence range; with ``"block"`` the partials (12 B) and their
-    incidence (4 B) each and the same 4 B per node; per node mass, free mask, constant force, u,
-    its remainder, v, the two force buffers read and cleared, u, remainder and v written:
-    4 + 12·13 B."""
+    start of each node's incidence range; per node mass, free mask, constant force, u, its
+    remainder, v, the two force buffers read and cleared, u, remainder and v written: 4 + 12·13 B."""
     M, N = model.hex_count, model.node_count
-    gather = {"gather": M * (96 + 32) + N * 4, "block": partials * (12 + 4) + N * 4}.get(assembly, 0)
-    return element_bytes(model, assembly, partials) + gather + N * (4 + 12 * 13)
+    gather = M * (96 + 32) + N * 4 if assembly == "gather" else 0
+    return element_bytes(model, assembly) + gather + N * (4 + 12 * 13)
 
 
 def main(argv=None):
@@ -97,7 +93,7 @@ def main(argv=None):
     p.add_argument("--hourglass", default="stiffness")
     p.add_argument("--block-dims", type=int, nargs="+", default=[ELEMENT_BLOCK_DIM],
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
-    p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic", "block"],
+    p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic"],
                    help="SolverConfig.force_assembly, one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)
@@ -132,8 +128,8 @@ def main(argv=None):
         timing = time_steps(pair, device, steps)
 
         def element_pair():
-            solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force, solver.block)
-            solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force, solver.block)
+            solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force)
+            solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
 
         kernel = time_steps(element_pair, device, steps)
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
@@ -145,11 +141,8 @@ def main(argv=None):
             **timing, "element_updates_per_s": ups,
             "finite": bool(np.isfinite(a.node_u.numpy()).all()),
         }
-        partials = solver.block.plan.partial_count if solver.block else 0
-        if partials:
-            row["block_partials_per_element"] = partials / model.hex_count
-        nbytes = element_bytes(model, assembly, partials)
-        sbytes = step_bytes(model, assembly, partials)
+        nbytes = element_bytes(model, assembly)
+        sbytes = step_bytes(model, assembly)
         row["element_kernel_ms"] = kernel["ms_per_step"]
         row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
         row["element_bytes"] = nbytes
@@ -162,7 +155,7 @@ def main(argv=None):
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
         print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6}  step {1e3 * timing['ms_per_step']:.1f} us  "
-              f"{ups:.3g} el-updates/s  {sbytes / 1e6:.1f} MB/step | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
+              f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
               f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"
     write_json(out, {"benchmark": "bench_step", **env, "results": rows})

@@ -13,8 +13,6 @@
 #   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
 #   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py)
 #   paper_atomic  the paper's case with solver.force_assembly = "atomic"
-#   paper_block   the paper's case with solver.force_assembly = "block"
-#   coarse_block  the coarse case (half model) with solver.force_assembly = "block"
 #   graded  coarse, paper and fine presets (half model) with mesh.subgrade_grading = $GRADING
 #           (default 1.3), for the mesh convergence of issue 6
 #   preload preload_check.py (device CG against the host's float64 CG) on $PRELOAD_CASES
@@ -46,13 +44,11 @@ run_case() {  # run_case LABEL CAP ARGS...: benchmarks/bench_paper.py on cuda:0
 for part in ${PARTS:-bench coarse paper tests fine}; do
   [ "$(left)" -gt 10 ] || break
   case $part in
-    bench) timeout "$(cap ${BENCH_CAP:-75})" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
+    bench) timeout "$(cap 75)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
              --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
     paper) run_case paper_full 90 --width full; cp /tmp/runs/paper_full/figure10_histories.png $OUT/ 2>/dev/null ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
-    paper_block) run_case paper_full_block 90 --width full --set solver.force_assembly=block ;;
-    coarse_block) run_case coarse_half_block 60 --preset coarse --width half --set solver.force_assembly=block ;;
     graded) for pr in coarse paper fine; do
            run_case ${pr}_half_graded 150 --preset $pr --width half --set mesh.subgrade_grading=${GRADING:-1.3}
          done ;;
@@ -73,7 +69,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda" -p no:cacheprovider \
              tests/test_core.py tests/test_static.py tests/test_precision.py tests/test_hourglass.py \
              tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py tests/test_run.py \
-             tests/test_springs.py tests/test_assembly.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
+             tests/test_springs.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;
     studies) STUDY_BUDGET_S=$(( $(left) - 10 - ${RESERVE_S:-0} )) bash benchmarks/gpu_studies.sh ;;
     blocks) timeout "$(cap 200)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
              --materials elastic prony --block-dims ${BLOCK_DIMS:-64 128 256} --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;

@@ -72,18 +72,15 @@ def prony_factor(x: float) -> float:
     return (1.0 - wp.exp(-x)) / x
 
 
-def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, block: int = 0):
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
-    HOURGLASS_* mode), ``energy`` (energies, dissipation and the bulk-viscosity pressure are
-    accounted) and ``block``: 0 for one thread per element launched with ``wp.launch`` (forces
-    per corner or atomic), B ≥ 1 for the block-assembled kernel launched with
-    ``wp.launch_tiled(..., block_dim=B)`` over the group's chunks of B elements (see
-    :func:`_make_hex8_force_kernel`). A variant carries only the arithmetic and the live values its case needs, so it
+    HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
+    accounted). A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
     (benchmarks/NOTES.md §9). Variants are made on first use and cached; each is its own Warp
     module (compiled once, then loaded from the kernel cache)."""
-    key = (bool(prony), int(hourglass), bool(energy), int(block))
+    key = (bool(prony), int(hourglass), bool(energy))
     kernel = _VARIANTS.get(key)
     if kernel is None:
         kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
@@ -93,21 +90,12 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, block: int = 0)
 _VARIANTS = {}
 
 
-def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: int):
-    """Block assembly (BLOCK = B ≥ 1): thread ``lane`` of chunk ``chunk`` takes element
-    ``hex_ids[chunk·B + lane]`` (lanes past the group's end compute its last element again and
-    write nothing). The block writes its corner forces into shared memory, then sums them per node
-    of the chunk: partial ``p`` (``chunk_partial_start[chunk] <= p < chunk_partial_start[chunk + 1]``)
-    is one node's sum over the chunk's corners ``partial_corner[partial_corner_start[p]:
-    partial_corner_start[p + 1]]`` (corner a of lane l coded a·B + l), in that fixed order, into
-    ``partial_force_out[p]``. The integrator then gathers each node's partials (about 2.5 per element
-    instead of 8 corners: fewer bytes, still no atomics and bit-reproducible)."""
+def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
     RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
     RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
     STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
     VISCOUS = HOURGLASS == HOURGLASS_VISCOUS
     ENHANCED = HOURGLASS == HOURGLASS_ENHANCED
-    CORNERS = 8 * max(BLOCK, 1)  # the block's corner forces in shared memory (block assembly)
 
     @wp.kernel(enable_backward=False, module="unique")
     def eval_hex8_force(
@@ -154,11 +142,6 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
         hex_stress_out: wp.array(dtype=vec6),
         hex_force_out: wp.array2d(dtype=wp.vec3),
         node_f: wp.array(dtype=wp.vec3),
-        # Block assembly (BLOCK >= 1; empty otherwise):
-        chunk_partial_start: wp.array(dtype=wp.int32),
-        partial_corner_start: wp.array(dtype=wp.int32),
-        partial_corner: wp.array(dtype=wp.int16),
-        partial_force_out: wp.array(dtype=wp.vec3),
     ):
         """Internal force of hexahedron ``hex_ids[tid]`` [N]: written per element corner to
         ``hex_force_out`` (8, M: corner-major, so that neighbouring threads write neighbouring
@@ -175,16 +158,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
         half in this step and half in the next, on v_n; not kept if the array is empty);
         ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
         """
-        own = True  # this thread's element is its own (block lanes past the group's end are not)
-        chunk = int(0)
-        lane = int(0)
-        if wp.static(BLOCK > 0):
-            chunk, lane = wp.tid()
-            pos = chunk * BLOCK + lane
-            own = pos < hex_ids.shape[0]
-            e = hex_ids[wp.min(pos, hex_ids.shape[0] - 1)]
-        else:
-            e = hex_ids[wp.tid()]
+        e = hex_ids[wp.tid()]
         c = hex_class[e]  # elements of identical geometry and material share one class
         mat = class_material[c]
         lam = material_lambda[mat]
@@ -260,8 +234,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
                 x = dt / prony_tau[start + i]
                 slot = i * prony_stride + p
                 h = wp.exp(-x) * vec6_to_sym(hex_prony_in[slot]) + gi * prony_factor(x) * dsig0
-                if own:
-                    hex_prony_out[slot] = sym_to_vec6(h)
+                hex_prony_out[slot] = sym_to_vec6(h)
                 hsum += h
                 gsum += gi
                 if wp.static(ENERGY):
@@ -296,7 +269,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
             # pressure is kept). A one-sided count p(v_{n-1/2})·v_{n-1/2} books energy that a mode
             # near the highest frequency (v flipping sign each step) never gives up.
             if wp.static(ENERGY):
-                if hex_bulk_pressure_out.shape[0] > 0 and own:
+                if hex_bulk_pressure_out.shape[0] > 0:
                     diss_bulk = 0.5 * (pbv + hex_bulk_pressure_in[e]) * evol * vol * dt
                     hex_bulk_pressure_out[e] = pbv
 
@@ -362,9 +335,8 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
                 h1 = decay * wp.vec3(ha[3], ha[4], ha[5]) + fac * dQ1
                 h2 = decay * wp.vec3(hb[0], hb[1], hb[2]) + fac * dQ2
                 h3 = decay * wp.vec3(hb[3], hb[4], hb[5]) + fac * dQ3
-                if own:
-                    hex_prony_out[slot_a] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
-                    hex_prony_out[slot_b] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
+                hex_prony_out[slot_a] = vec6(h0[0], h0[1], h0[2], h1[0], h1[1], h1[2])
+                hex_prony_out[slot_b] = vec6(h2[0], h2[1], h2[2], h3[0], h3[1], h3[2])
                 H0 += h0
                 H1 += h1
                 H2 += h2
@@ -384,34 +356,20 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, BLOCK: in
                 diss_hg += arm_diss
 
         gather = hex_force_out.shape[0] > 0
-        if wp.static(BLOCK > 0):
-            corners = wp.tile_zeros(shape=wp.static(CORNERS), dtype=wp.vec3, storage="shared")
         for a in range(8):
             g = class_gamma[c, a]
             f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
-            if wp.static(BLOCK > 0):
-                # every lane reaches the (cooperative) call; each writes its own slot
-                wp.tile_scatter_add(corners, a * BLOCK + lane, -f, own, False)
+            if gather:
+                hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
             else:
-                if gather:
-                    hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
-                else:
-                    wp.atomic_sub(node_f, hex_nodes[e, a], f)
-        if wp.static(BLOCK > 0):
-            # the chunk's nodes, BLOCK at a time: each sums its corners in the plan's fixed order
-            for p in range(chunk_partial_start[chunk] + lane, chunk_partial_start[chunk + 1], BLOCK):
-                s = wp.vec3(0.0)
-                for k in range(partial_corner_start[p], partial_corner_start[p + 1]):
-                    s += corners[int(partial_corner[k])]
-                partial_force_out[p] = s
+                wp.atomic_sub(node_f, hex_nodes[e, a], f)
 
         if wp.static(ENERGY):
-            if own:
-                hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)
-                hex_dissipation_out[e] = hex_dissipation_in[e] + wp.vec3d(
-                    wp.float64(diss_bulk), wp.float64(diss_prony), wp.float64(diss_hg)
-                )
-        if hex_stress_out.shape[0] > 0 and own:
+            hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)
+            hex_dissipation_out[e] = hex_dissipation_in[e] + wp.vec3d(
+                wp.float64(diss_bulk), wp.float64(diss_prony), wp.float64(diss_hg)
+            )
+        if hex_stress_out.shape[0] > 0:
             hex_stress_out[e] = sym_to_vec6(sigma)
 
     return eval_hex8_force

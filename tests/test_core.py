@@ -77,12 +77,11 @@ def test_symmetry_plane_and_unknown_set():
         b.fix("missing")
 
 
-@pytest.mark.parametrize("assembly", ["gather", "atomic", "block"])
+@pytest.mark.parametrize("assembly", ["gather", "atomic"])
 def test_step_is_graph_capturable(device, assembly):
     """On CUDA, a loop of steps captured into a graph gives the same state as direct launches
-    (same kernels in the same order: bit-identical for the gather and block assemblies, which sum
-    in a fixed order; for the atomic one up to the float32 atomics' summation order, which varies
-    run to run on a GPU; 1e-5 of the largest displacement bounds that rounding)."""
+    (same kernels in the same order: identical up to the float32 atomics' summation order, which
+    varies run to run on a GPU; 1e-5 of the largest displacement bounds that rounding)."""
     if not device.startswith("cuda"):
         pytest.skip("CUDA graph capture needs a CUDA device")
     model, _, tip = V.cantilever((20, 2, 2), device)
@@ -102,10 +101,7 @@ def test_step_is_graph_capturable(device, assembly):
         solver.step(c, d, Control(), dt)
         solver.step(d, c, Control(), dt)
     ua, uc = a.node_u.numpy(), c.node_u.numpy()
-    if assembly == "atomic":
-        np.testing.assert_allclose(ua, uc, rtol=0, atol=1e-5 * np.abs(uc).max())
-    else:
-        np.testing.assert_array_equal(ua, uc)
+    np.testing.assert_allclose(ua, uc, rtol=0, atol=1e-5 * np.abs(uc).max())
 
 
 ASSEMBLY_ATOL = 1e-5

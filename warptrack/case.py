@@ -48,10 +48,8 @@ class Case:
             "stiffness" is what ABAQUS/Explicit's C3D8R default, relax stiffness, corresponds to).
         safety_factor: fraction of the stable time step, in (0, 1].
         force_assembly: "gather" (default: element forces summed per node in a fixed order,
-            bit-reproducible on every device), "atomic" (atomic additions: fewer bytes per step,
-            GPU results vary in the last float32 bits run to run) or "block" (each block of
-            elements sums its corner forces per node in shared memory first: fewer bytes, still
-            bit-reproducible); ``SolverConfig.force_assembly``.
+            bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
+            GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
@@ -134,8 +132,8 @@ class Case:
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
         if self.preload_method not in ("auto", "cg", "host", "direct"):
             bad("run.preload_method", self.preload_method, "auto | cg | host | direct")
-        if self.force_assembly not in ("gather", "atomic", "block"):
-            bad("solver.force_assembly", self.force_assembly, "gather | atomic | block")
+        if self.force_assembly not in ("gather", "atomic"):
+            bad("solver.force_assembly", self.force_assembly, "gather | atomic")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:

@@ -19,7 +19,6 @@ from .kernels import hex8 as k_hex8
 from .kernels import integrate as k_integrate
 from .kernels import linalg as k_linalg
 from .kernels import springs as k_springs
-from .assembly import BlockAssembly, block_plan, block_size_for
 from .model import Control, Model, State
 from .springs import spring_count, spring_matrix
 
@@ -36,7 +35,7 @@ HOURGLASS_MODES = {
 ELEMENT_BLOCK_DIM = 128
 
 #: Ways the element forces reach the nodes (:attr:`SolverConfig.force_assembly`).
-FORCE_ASSEMBLY_MODES = ("gather", "atomic", "block")
+FORCE_ASSEMBLY_MODES = ("gather", "atomic")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,11 +55,7 @@ class SolverConfig:
             so results are bit-identical run to run on every device; ``"atomic"`` adds them to the
             nodal force buffer with atomics, which moves fewer bytes but makes GPU results vary
             in the last float32 bits from run to run (the order of the additions varies). The CPU
-            runs serially, so both are reproducible there. ``"block"`` sums the corner forces of
-            each chunk of ``element_block_dim`` elements per node in shared memory first and the
-            integrator gathers those partial sums (``warptrack/assembly.py``): fewer bytes than
-            the gather, still in a fixed order and bit-reproducible. On the CPU a chunk is one
-            element unless ``wp.config.enable_cpu_blocks`` is on.
+            runs serially, so both are reproducible there.
     """
 
     hourglass: str = "stiffness"
@@ -92,14 +87,12 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM, block: BlockAssembly | None = None):
+                     block_dim: int = ELEMENT_BLOCK_DIM):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
-    is the displacement's remainder, or None for a plain float32 field. With ``block`` (a
-    :class:`BlockAssembly`) the forces go to its partial sums instead (``hex_force`` and ``node_f``
-    are not touched) and ``block_dim`` is its chunk size."""
+    is the displacement's remainder, or None for a plain float32 field."""
     if hex_force is None:
         hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
@@ -108,34 +101,24 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     if model.hex_count == 0:
         return
     energy = energy_out.shape[0] > 0
-    empty_i32, empty_i16 = _empty(model, 0, wp.int32), _empty(model, 0, wp.int16)
-    for g, (prony, ids) in enumerate(model.hex_groups):  # elastic and Prony elements: one kernel each
-        inputs = [
-            ids, model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
-            model.class_volume, model.class_length, model.class_material, hourglass_coeff,
-            model.class_hourglass_enhanced,
-            model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
-            model.material_prony_start, model.material_prony_count, model.material_relax,
-            model.prony_g, model.prony_tau, int(model.prony_stride),
-            node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
-            float(dt), float(increment_scale), float(bulk_linear), float(bulk_quadratic), int(dynamic),
-        ]
-        outputs = [prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out]
-        if block is None:
-            wp.launch(
-                k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy), dim=ids.shape[0], inputs=inputs,
-                outputs=outputs + [hex_force, node_f, empty_i32, empty_i32, empty_i16, _empty(model, 0, wp.vec3)],
-                device=model.device, block_dim=block_dim,
-            )
-        else:
-            chunks = block.chunk_partial_start[g]
-            wp.launch_tiled(
-                k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, block.block),
-                dim=[chunks.shape[0] - 1], inputs=inputs,
-                outputs=outputs + [_empty(model, (0, 8), wp.vec3), _empty(model, 0, wp.vec3), chunks,
-                                   block.partial_corner_start, block.partial_corner, block.partials],
-                device=model.device, block_dim=block.block,
-            )
+    for prony, ids in model.hex_groups:  # elastic and Prony elements: one specialised kernel each
+        wp.launch(
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy),
+            dim=ids.shape[0],
+            inputs=[
+                ids, model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
+                model.class_volume, model.class_length, model.class_material, hourglass_coeff,
+                model.class_hourglass_enhanced,
+                model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
+                model.material_prony_start, model.material_prony_count, model.material_relax,
+                model.prony_g, model.prony_tau, int(model.prony_stride),
+                node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
+                float(dt), float(increment_scale), float(bulk_linear), float(bulk_quadratic), int(dynamic),
+            ],
+            outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
+            device=model.device,
+            block_dim=block_dim,
+        )
 
 
 _EMPTY: dict = {}
@@ -242,19 +225,15 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 
 
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
-                    state_out: State, gathered):
-    """Central-difference update of all nodes and of the time, gathering the element forces
-    ``gathered`` = (node start, slots, forces): each node i sums ``forces[slots[k]]`` for
-    ``start[i] <= k < start[i + 1]`` (the corner buffer, flat 8M, with the model's incidence, or a
-    block assembly's partials; an empty ``forces`` gathers nothing); clears ``node_f`` and
-    ``node_f_ext`` for the next step."""
-    gather_start, gather_slot, gather_forces = gathered
+                    state_out: State, hex_force_corners):
+    """Central-difference update of all nodes and of the time, gathering the element forces from
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step."""
     wp.launch(
         k_integrate.integrate_nodes,
         dim=model.node_count,
         inputs=[
-            model.node_mass, model.node_free, model.node_f_const, gather_start,
-            gather_slot, gather_forces,
+            model.node_mass, model.node_free, model.node_f_const, model.node_hex_start,
+            model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), node_f, node_f_ext,
         ],
@@ -381,21 +360,12 @@ class ExplicitSolver:
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
         _empty(model, (0, 8), wp.vec3)
         _empty(model, 0, float)
-        _empty(model, 0, wp.int32)
-        _empty(model, 0, wp.int16)
-        _empty(model, 0, wp.vec3)
-        self.hex_force = None  # the corner buffer (gather)
-        self.block = None  # the block assembly's plan and partials (block)
         if self.config.force_assembly == "gather":
             self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
-            self._gathered = (model.node_hex_start, model.node_hex_slot, self.hex_force.flatten())
-        elif self.config.force_assembly == "block":
-            groups = [ids.numpy() for _, ids in model.hex_groups]
-            plan = block_plan(model.hex_nodes.numpy(), groups, N, block_size_for(d, self.config.element_block_dim))
-            self.block = BlockAssembly(plan, d)
-            self._gathered = (self.block.node_partial_start, self.block.node_partial_slot, self.block.partials)
-        else:  # atomics into node_f: nothing to gather
-            self._gathered = (model.node_hex_start, model.node_hex_slot, _empty(model, 0, wp.vec3))
+            self._hex_force_flat = self.hex_force.flatten()
+        else:  # atomics into node_f: no corner buffer
+            self.hex_force = None
+            self._hex_force_flat = _empty(model, 0, wp.vec3)
         self._empty_vec2 = _empty(model, 0, wp.vec2)
         self._empty_vec3d = _empty(model, 0, wp.vec3d)
         self._empty_vec2d = _empty(model, 0, wp.vec2d)
@@ -457,10 +427,10 @@ class ExplicitSolver:
         return self.config.safety_factor * dt
 
     def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array,
-                             hex_force: wp.array | None = None, block: BlockAssembly | None = None) -> None:
+                             hex_force: wp.array | None = None) -> None:
         """Element forces only (the first stage of :meth:`step`): subtracted from ``node_f`` [N],
-        or written per corner into ``hex_force``, or into the partial sums of ``block``; element
-        energies, stresses and Prony histories go to ``state_out``."""
+        or written per corner into ``hex_force``; element energies, stresses and Prony histories go
+        to ``state_out``."""
         cfg = self.config
         eval_hex8_forces(
             self.model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
@@ -468,7 +438,7 @@ class ExplicitSolver:
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
-            block_dim=cfg.element_block_dim, block=block,
+            block_dim=cfg.element_block_dim,
         )
 
     # -- one explicit step -------------------------------------------------------------------
@@ -476,7 +446,7 @@ class ExplicitSolver:
         """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
         at zero (the previous step's integration cleared them)."""
         model = self.model
-        self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force, self.block)
+        self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
                               state_in.connector_dv, state_out.connector_dv)
@@ -488,7 +458,8 @@ class ExplicitSolver:
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
-        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out, self._gathered)
+        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
+                        self._hex_force_flat)
         for ext in model.extensions.values():
             ext.advance(model, state_in, state_out, control, dt)
 
