@@ -69,11 +69,12 @@ def rectangle_weights(nodes: np.ndarray, faces: np.ndarray, x_range, y_range, de
         raise ValueError(f"rectangle {x_range} x {y_range} m has no area")
     acc: dict[int, float] = {}
     rect = (x0, x1, y0, y1)
-    for f in faces:
-        p = nodes[f][:, :2]
-        lo, hi = p.min(axis=0), p.max(axis=0)
-        if hi[0] <= x0 or lo[0] >= x1 or hi[1] <= y0 or lo[1] >= y1:
-            continue
+    faces = np.asarray(faces)
+    corners = nodes[faces][:, :, :2] if len(faces) else np.zeros((0, 4, 2))
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    # faces whose bounding box overlaps the rectangle (the only ones with a share of it)
+    touch = (hi[:, 0] > x0) & (lo[:, 0] < x1) & (hi[:, 1] > y0) & (lo[:, 1] < y1)
+    for f, p in zip(faces[touch], corners[touch]):
         xs, ys = np.unique(p[:, 0]), np.unique(p[:, 1])
         if len(xs) == 2 and len(ys) == 2 and all(
                 np.sum((p[:, 0] == a) & (p[:, 1] == b)) == 1 for a in xs for b in ys):
