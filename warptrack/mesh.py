@@ -113,9 +113,12 @@ class Mesh:
         single = counts[inverse.ravel()] == 1
         return loops[single], owner[single]
 
-    def faces_on_plane(self, axis: int, value: float, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """Boundary faces whose four nodes lie on the plane x[axis] = value [m]."""
-        faces, owner = self.boundary_faces()
+    def faces_on_plane(self, axis: int, value: float, tol: float = 1e-6,
+                       boundary: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Boundary faces whose four nodes lie on the plane x[axis] = value [m]. ``boundary``: the
+        (faces, owner) of :meth:`boundary_faces` if the caller already has them (several planes
+        of one mesh), else they are found here."""
+        faces, owner = self.boundary_faces() if boundary is None else boundary
         on = np.all(np.abs(self.nodes[faces][:, :, axis] - value) <= tol, axis=1)
         return faces[on], owner[on]
 

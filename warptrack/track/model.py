@@ -258,6 +258,7 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
     mesh = b.mesh
     loc = NodeLocator(mesh.nodes)
     tol = 10 * options.merge_tolerance
+    boundary = mesh.boundary_faces()  # found once: the footprint surfaces and absorbing planes use it
 
     # rails: contact lines
     rails = []
@@ -283,8 +284,8 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
     f_x, f_rail, f_slab, f_pos, f_rn, f_sn, f_con, f_spr = [], [], [], [], [], [], [], []
     rail_fp, slab_fp = [], []
     if not point:
-        rail_faces = _faces_of(mesh, "rail", 2, g.z_rail_bottom, tol)
-        slab_faces = _faces_of(mesh, "slab", 2, g.z_slab_top, tol)
+        rail_faces = _faces_of(mesh, "rail", 2, g.z_rail_bottom, tol, boundary)
+        slab_faces = _faces_of(mesh, "slab", 2, g.z_slab_top, tol, boundary)
     for ri, rl in enumerate(rails):
         xx = fx.ravel()
         P = len(offsets)
@@ -337,7 +338,7 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
     faces = 0
 
     def absorbing(axis, value):
-        fl, owner = mesh.faces_on_plane(axis, value, tol)
+        fl, owner = mesh.faces_on_plane(axis, value, tol, boundary)
         n = 0
         for m in np.unique(mesh.hex_material[owner]):
             sel = mesh.hex_material[owner] == m
@@ -375,9 +376,10 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
     return b, info
 
 
-def _faces_of(mesh, part: str, axis: int, value: float, tol: float) -> np.ndarray:
-    """Boundary faces (F, 4) of ``part``'s elements on the plane x[axis] = value [m]."""
-    faces, owner = mesh.faces_on_plane(axis, value, tol)
+def _faces_of(mesh, part: str, axis: int, value: float, tol: float, boundary=None) -> np.ndarray:
+    """Boundary faces (F, 4) of ``part``'s elements on the plane x[axis] = value [m]
+    (``boundary``: the mesh's boundary faces and owners, if already found)."""
+    faces, owner = mesh.faces_on_plane(axis, value, tol, boundary)
     return faces[np.isin(owner, mesh.hex_set(part))]
 
 
