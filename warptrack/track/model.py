@@ -272,9 +272,12 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
     # fasteners
     s = g.rail_foot_width / 2 if options.fastener_spread is None else float(options.fastener_spread)
     point = options.fastener_model == "point"
-    offsets, weights = (np.array([-s, 0.0, s]), np.array([0.25, 0.5, 0.25])) if s > 0 else (np.zeros(1), np.ones(1))
-    if not point:
+    if not point:  # no node pairs
         offsets, weights = np.zeros(0), np.zeros(0)
+    elif s > 0:
+        offsets, weights = np.array([-s, 0.0, s]), np.array([0.25, 0.5, 0.25])
+    else:
+        offsets, weights = np.zeros(1), np.ones(1)
     k_axes = (options.fastener_longitudinal_stiffness, options.fastener_lateral_stiffness,
               options.fastener_vertical_stiffness)
     c_axes = (options.fastener_longitudinal_damping, options.fastener_lateral_damping,
@@ -309,7 +312,7 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
                                   "base plate")
             rail_fp.append(rail_end)
             slab_fp.append(slab_end)
-            spr[f] = _add_distributed_fastener(b, mesh.nodes, rail_end, slab_end, options, g)
+            spr[f] = _add_distributed_fastener(b, mesh.nodes, rail_end, slab_end, k_axes, c_axes, g)
         f_x.append(xx)
         f_rail.append(np.full(nf, ri))
         f_slab.append(np.repeat(np.arange(g.slab_count), g.fasteners_per_slab))
@@ -401,19 +404,18 @@ def _footprint(nodes, faces, x: float, y: float, length: float, width: float, wh
 FOOTPRINT_COVER_TOL = 1e-3
 
 
-def _add_distributed_fastener(b, nodes, rail_end, slab_end, options, g) -> np.ndarray:
+def _add_distributed_fastener(b, nodes, rail_end, slab_end, k_axes, c_axes, g) -> np.ndarray:
     """Six multi-point springs (x, y, z, roll, pitch, yaw) from the rail coupling to the slab
     coupling: d = (slab end) − (rail end) for each of the six coupling rows. Stiffness and damping:
-    the fastener's longitudinal, lateral and vertical values; roll k_z b²/12, pitch k_z L²/12 and
+    the fastener's longitudinal, lateral and vertical values ``k_axes`` [N/m], ``c_axes``
+    [N·s/m]; roll k_z b²/12, pitch k_z L²/12 and
     yaw (k_y L² + k_x b²)/12 of a uniform pad of width b (the foot) and length L (the pad).
     Returns the spring ids (−1 where stiffness and damping are both 0)."""
     (rn, rw), (sn, sw) = rail_end, slab_end
     rows_r = coupling_rows(nodes[rn], rw)
     rows_s = coupling_rows(nodes[sn], sw)
-    kx, ky, kz = (options.fastener_longitudinal_stiffness, options.fastener_lateral_stiffness,
-                  options.fastener_vertical_stiffness)
-    cx, cy, cz = (options.fastener_longitudinal_damping, options.fastener_lateral_damping,
-                  options.fastener_vertical_damping)
+    kx, ky, kz = k_axes
+    cx, cy, cz = c_axes
     wb, L = g.rail_foot_width, g.rail_pad_length
     k = [kx, ky, kz, kz * wb ** 2 / 12, kz * L ** 2 / 12, (ky * L ** 2 + kx * wb ** 2) / 12]
     c = [cx, cy, cz, cz * wb ** 2 / 12, cz * L ** 2 / 12, (cy * L ** 2 + cx * wb ** 2) / 12]
