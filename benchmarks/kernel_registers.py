@@ -81,10 +81,10 @@ def main(argv=None):
         raise SystemExit("kernel_registers: ptxas (CUDA toolkit) is not on the PATH")
     wp.config.quiet = True
     wp.init()
-    from warptrack.kernels import absorbing, connectors, coupling, hex8, integrate, probes, vehicle
+    from warptrack.kernels import absorbing, connectors, coupling, hex8, integrate, probes, springs, vehicle
     from warptrack.solver import HOURGLASS_MODES
 
-    modules = {m.__name__: m for m in (integrate, connectors, absorbing, vehicle, coupling, probes)}
+    modules = {m.__name__: m for m in (integrate, connectors, springs, absorbing, vehicle, coupling, probes)}
     for (prony, energy) in [(False, False), (False, True), (True, False), (True, True)]:
         for mode_name, mode in HOURGLASS_MODES.items():
             k = hex8.hex8_force_kernel(prony, mode, energy)

@@ -13,11 +13,24 @@ distributions that carry a moment). Its force and energy:
 and each entry's node receives −F_s g_e (the work-conjugate distribution). The force is written
 per spring by :func:`eval_spring_force` and gathered per node, in a fixed order, by
 :func:`scatter_spring_force`, so the result does not depend on thread scheduling.
+
+Both kernels are tiled (launch with ``wp.launch_tiled``, one block per spring or per touched
+node): lane l of a block takes entries l, l + B, l + 2B, … (B = ``wp.block_dim()``) and the block
+sums its lanes with ``wp.tile_sum``. A spring's 30 or 60 entries are then loaded side by side
+instead of one after another in one thread, whose chain of dependent loads was what the loop
+cost on a GPU (benchmarks/NOTES.md §14). On the CPU a block has one lane, which sums every entry
+in order, as a one-thread-per-spring loop does; on CUDA the tree sum's order is fixed by the
+block, so results are reproducible run to run there too.
 """
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})
+#: Lanes per block of both kernels: a warp. A fastener's spring has 30 (full width) to 60 entries,
+#: a touched node 6 or 12 (paper preset), so one warp loads them in one or two rounds. It is also
+#: the module's compiled block size (the tiles' shape), so that a launch does not compile again.
+SPRING_BLOCK_DIM = 32
+
+wp.set_module_options({"enable_backward": False, "block_dim": SPRING_BLOCK_DIM})
 
 
 @wp.kernel
@@ -44,15 +57,20 @@ def eval_spring_force(
     """Force F_s [N or N·m] of one spring into ``spring_force_out``; ``spring_energy`` = (stored
     energy at u_n, accumulated dashpot dissipation) [J]. The dashpot force c ḋ_{n−1/2} works on
     Δd_n = (ḋ_{n−1/2} + ḋ_{n+1/2}) Δt / 2, so half is booked now and half at the next step from the
-    rate kept in ``spring_rate`` (as for the two-node connectors)."""
-    s = wp.tid()
+    rate kept in ``spring_rate`` (as for the two-node connectors). Tiled: one block per spring,
+    its lane 0 writes."""
+    s, lane = wp.tid()
     d = float(0.0)
     r = float(0.0)
-    for e in range(spring_start[s], spring_start[s + 1]):
+    for e in range(spring_start[s] + lane, spring_start[s + 1], wp.block_dim()):
         g = spring_coeff[e]
         n = spring_node[e]
         d += wp.dot(g, node_u[n])
         r += wp.dot(g, node_v[n])
+    d = wp.tile_sum(wp.tile(d))[0]
+    r = wp.tile_sum(wp.tile(r))[0]
+    if lane != 0:
+        return
     c = spring_damping[s] * float(damping_on)
     fk = spring_stiffness[s] * d
     spring_force_out[s] = fk + c * r
@@ -75,12 +93,15 @@ def scatter_spring_force(
     # State out:
     node_f: wp.array(dtype=wp.vec3),
 ):
-    """Add −Σ F_s g_e over the entries e on one node to ``node_f`` [N]. Each thread owns one node
-    that a spring touches, and sums its entries in a fixed order (no atomics)."""
-    t = wp.tid()
+    """Add −Σ F_s g_e over the entries e on one node to ``node_f`` [N]. Each block owns one node
+    that a spring touches, its lanes take the node's entries and their sum has a fixed order (no
+    atomics); lane 0 writes."""
+    t, lane = wp.tid()
     f = wp.vec3(0.0)
-    for k in range(spring_touched_start[t], spring_touched_start[t + 1]):
+    for k in range(spring_touched_start[t] + lane, spring_touched_start[t + 1], wp.block_dim()):
         e = spring_touched_entry[k]
         f -= spring_force[spring_entry_row[e]] * spring_coeff[e]
-    n = spring_touched_node[t]
-    node_f[n] = node_f[n] + f
+    f = wp.tile_sum(wp.tile(f, preserve_type=True))[0]
+    if lane == 0:
+        n = spring_touched_node[t]
+        node_f[n] = node_f[n] + f

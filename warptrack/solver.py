@@ -156,12 +156,14 @@ def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_o
 def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
                        energy_out, rate_out):
     """Force of every multi-point spring into ``force_out`` [N or N·m] (State.spring_force);
-    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account."""
+    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account. One
+    block of ``SPRING_BLOCK_DIM`` lanes per spring (kernels/springs.py)."""
     if model.spring_count == 0:
         return
-    wp.launch(
+    wp.launch_tiled(
         k_springs.eval_spring_force,
-        dim=model.spring_count,
+        dim=[model.spring_count],
+        block_dim=k_springs.SPRING_BLOCK_DIM,
         inputs=[
             model.spring_start, model.spring_node, model.spring_coeff, model.spring_stiffness,
             model.spring_damping, node_u, node_v, energy_in, rate_in, float(dt), int(damping_on),
@@ -172,12 +174,13 @@ def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, dam
 
 
 def scatter_spring_forces(model: Model, spring_force, node_f):
-    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (one thread per touched node)."""
+    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (one block per touched node)."""
     if model.spring_count == 0:
         return
-    wp.launch(
+    wp.launch_tiled(
         k_springs.scatter_spring_force,
-        dim=model.spring_touched_count,
+        dim=[model.spring_touched_count],
+        block_dim=k_springs.SPRING_BLOCK_DIM,
         inputs=[
             model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
             model.spring_entry_row, model.spring_coeff, spring_force,
