@@ -24,7 +24,7 @@ QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_
 
 #: keys that do not change the physics of a run (besides the preset being compared)
 NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale", "cuda_graph"),
-               "solver": ("force_assembly",)}  # speed settings: results differ by rounding only
+               "solver": ("force_assembly", "streams")}  # speed settings: results differ by rounding only
 
 
 def _case_without_preset(run: Path) -> dict:

@@ -67,6 +67,41 @@ def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
     np.testing.assert_allclose(loads_full, loads_half, rtol=FULL_HALF_WHEEL_TOL)
 
 
+STREAMS_ATOL = 1e-5
+"""Runs on 1, 2 and 3 CUDA streams, per history column relative to its largest magnitude [-]:
+the kernels and their inputs are the same, only the absorbing faces', connectors' and wheel
+loads' float32 atomics add in a run-to-run varying order (~6e-8 of a nodal force per step); over
+a short stable run such differences stay at the 1e-6 level, and 1e-5 bounds them with margin (the
+bound of tests/test_core.py's graph and assembly tests)."""
+
+
+def test_streams_give_the_same_run(device, run_dir, tmp_path):
+    """``solver.streams``: the node forces (springs, absorbing faces, wheel contacts) on a side
+    stream beside the element kernels (2, the default) and the Prony element group on a third (3)
+    compute the same numbers as one stream, with and without CUDA graphs. On the CPU a step has
+    one stream whatever the setting (``streams_used`` = 1), so there the run is bit for bit the
+    default one."""
+    if not wp.get_device(device).is_cuda:
+        out = tmp_path / "cpu3"
+        assert main(["run", "--out", str(out), *SMALL, "--set", "solver.streams=3"]) == 0
+        assert json.loads((out / "summary.json").read_text())["streams_used"] == 1
+        np.testing.assert_array_equal(np.load(out / "histories.npz")["data"],
+                                      np.load(run_dir / "histories.npz")["data"])
+        return
+    runs = {}
+    for streams, graph in [(1, True), (2, True), (3, True), (3, False)]:
+        out = tmp_path / f"s{streams}{graph}"
+        assert main(["run", "--out", str(out), *SMALL, "--set", f"run.device={device}",
+                     "--set", f"solver.streams={streams}", "--set", f"run.cuda_graph={str(graph).lower()}"]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["streams_used"] == streams
+        runs[(streams, graph)] = np.load(out / "histories.npz")["data"]
+    ref = runs.pop((1, True))
+    scale = np.maximum(np.abs(ref).max(axis=0), 1e-30)
+    for key, data in runs.items():
+        np.testing.assert_allclose(data / scale, ref / scale, rtol=0, atol=STREAMS_ATOL, err_msg=str(key))
+
+
 def test_case_toml_reproduces_the_case(run_dir):
     case = load_case(run_dir / "case.toml")
     s = json.loads((run_dir / "summary.json").read_text())
@@ -88,6 +123,7 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--set", "geometry.body_thickness_m=-2"], ["geometry.body_thickness_m", "(0, inf) m"]),
     (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
     (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
+    (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2

@@ -50,6 +50,8 @@ class Case:
         force_assembly: "gather" (default: element forces summed per node in a fixed order,
             bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
+        streams: CUDA streams of a step, 1 to 3 (default 2: the node forces beside the element
+            kernels; the same numbers as 1); ``SolverConfig.streams``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
@@ -89,6 +91,7 @@ class Case:
     hourglass: str = "enhanced"
     safety_factor: float = 0.9
     force_assembly: str = "gather"
+    streams: int = 2
     preload_method: str = "auto"
     device: str = "cpu"
     record_every: int = 10
@@ -134,6 +137,8 @@ class Case:
             bad("run.preload_method", self.preload_method, "auto | cg | host | direct")
         if self.force_assembly not in ("gather", "atomic"):
             bad("solver.force_assembly", self.force_assembly, "gather | atomic")
+        if self.streams not in (1, 2, 3):
+            bad("solver.streams", self.streams, "1 | 2 | 3")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:
@@ -205,6 +210,7 @@ _KEYS = [
     ("solver", "hourglass", "hourglass", _ident, str),
     ("solver", "safety_factor", "safety_factor", _ident, float),
     ("solver", "force_assembly", "force_assembly", _ident, str),
+    ("solver", "streams", "streams", _ident, int),
 ]
 
 

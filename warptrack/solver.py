@@ -56,6 +56,15 @@ class SolverConfig:
             nodal force buffer with atomics, which moves fewer bytes but makes GPU results vary
             in the last float32 bits from run to run (the order of the additions varies). The CPU
             runs serially, so both are reproducible there.
+        streams: CUDA streams one step's force kernels run on [-], 1 to 3. 1: one after another.
+            2 (default): the node forces (connectors, multi-point springs, absorbing faces, nodal
+            loads, wheel contacts: small latency-bound kernels) on a second stream, beside the
+            element kernels, joined before the integrator. 3: also the second element group
+            (elastic and Prony elements are launched as two kernels) on a third stream. The
+            kernels write disjoint outputs (element corners against the nodal buffers), so the
+            results are the same numbers whatever the count. Effective only on CUDA with the
+            ``"gather"`` assembly (:attr:`ExplicitSolver.streams_used`): the CPU has one stream, and
+            atomic assembly adds the element forces to the same nodal buffer as the node forces.
     """
 
     hourglass: str = "stiffness"
@@ -64,6 +73,7 @@ class SolverConfig:
     safety_factor: float = 0.9
     element_block_dim: int = ELEMENT_BLOCK_DIM
     force_assembly: str = "gather"
+    streams: int = 2
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -79,6 +89,8 @@ class SolverConfig:
             raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
         if self.force_assembly not in FORCE_ASSEMBLY_MODES:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
+        if not (isinstance(self.streams, int) and 1 <= self.streams <= 3):
+            raise ValueError(f"streams = {self.streams!r} is not an integer in [1, 3]")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -87,12 +99,13 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM):
+                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
-    is the displacement's remainder, or None for a plain float32 field."""
+    is the displacement's remainder, or None for a plain float32 field. ``group_streams``: a CUDA
+    stream per element group (None: the device's current stream for all)."""
     if hex_force is None:
         hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
@@ -101,7 +114,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     if model.hex_count == 0:
         return
     energy = energy_out.shape[0] > 0
-    for prony, ids in model.hex_groups:  # elastic and Prony elements: one specialised kernel each
+    for g, (prony, ids) in enumerate(model.hex_groups):  # elastic and Prony elements: one kernel each
         wp.launch(
             k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy),
             dim=ids.shape[0],
@@ -118,6 +131,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
             outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
             device=model.device,
             block_dim=block_dim,
+            stream=None if group_streams is None else group_streams[g],
         )
 
 
@@ -380,6 +394,20 @@ class ExplicitSolver:
         self._scratch_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
         self._static = None
+        # concurrent streams of the step (SolverConfig.streams), created here, never in a capture:
+        # side streams and the fork/join events that order them against the device's stream
+        self._side_streams = []
+        if d.is_cuda and self.config.force_assembly == "gather":
+            n_side = min(self.config.streams, 1 + len(model.hex_groups)) - 1
+            self._side_streams = [wp.Stream(d) for _ in range(n_side)]
+            self._fork_events = [wp.Event(d) for _ in range(n_side)]
+            self._join_events = [wp.Event(d) for _ in range(n_side)]
+
+    @property
+    def streams_used(self) -> int:
+        """CUDA streams one step runs on (1 on the CPU and with atomic assembly; see
+        :attr:`SolverConfig.streams`)."""
+        return 1 + len(self._side_streams)
 
     # -- time step ---------------------------------------------------------------------------
     def hourglass_coefficients(self, dynamic: bool = True) -> wp.array:
@@ -430,10 +458,10 @@ class ExplicitSolver:
         return self.config.safety_factor * dt
 
     def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array,
-                             hex_force: wp.array | None = None) -> None:
+                             hex_force: wp.array | None = None, group_streams=None) -> None:
         """Element forces only (the first stage of :meth:`step`): subtracted from ``node_f`` [N],
         or written per corner into ``hex_force``; element energies, stresses and Prony histories go
-        to ``state_out``."""
+        to ``state_out``. ``group_streams``: see :func:`eval_hex8_forces`."""
         cfg = self.config
         eval_hex8_forces(
             self.model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
@@ -441,15 +469,14 @@ class ExplicitSolver:
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
-            block_dim=cfg.element_block_dim,
+            block_dim=cfg.element_block_dim, group_streams=group_streams,
         )
 
-    # -- one explicit step -------------------------------------------------------------------
-    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
-        """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
-        at zero (the previous step's integration cleared them)."""
+    def eval_node_forces(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """The forces other than the elements' (the second stage of :meth:`step`): connectors,
+        multi-point springs and absorbing faces into ``node_f``, nodal loads and the extensions'
+        forces (wheel contacts) into ``node_f_ext`` [N]; their state to ``state_out``."""
         model = self.model
-        self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
                               state_in.connector_dv, state_out.connector_dv)
@@ -461,6 +488,27 @@ class ExplicitSolver:
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
+
+    # -- one explicit step -------------------------------------------------------------------
+    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
+        at zero (the previous step's integration cleared them). On CUDA the element kernels and
+        the node forces run side by side (:attr:`SolverConfig.streams`)."""
+        model = self.model
+        if not self._side_streams:
+            self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
+            self.eval_node_forces(state_in, state_out, control, dt)
+        else:  # side streams fork from the device's stream and join it before the integrator
+            main = wp.get_stream(model.device)
+            for side, fork in zip(self._side_streams, self._fork_events):
+                side.wait_stream(main, event=fork)
+            with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                self.eval_node_forces(state_in, state_out, control, dt)
+            groups = [main] + self._side_streams[1:]
+            self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
+                                      group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
+            for side, join in zip(self._side_streams, self._join_events):
+                main.wait_stream(side, event=join)
         integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
                         self._hex_force_flat)
         for ext in model.extensions.values():
