@@ -67,25 +67,27 @@ def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
     np.testing.assert_allclose(loads_full, loads_half, rtol=FULL_HALF_WHEEL_TOL)
 
 
-STREAMS_ATOL = 1e-5
-"""Runs on 1, 2 and 3 CUDA streams, per history column relative to its largest magnitude [-]:
-the kernels and their inputs are the same, only the absorbing faces' and wheel loads' float32
-atomics add in a run-to-run varying order (~6e-8 of a nodal force per step); over a short stable
-run such differences stay at the 1e-6 level, and 1e-5 bounds them with margin (the bound of
-tests/test_core.py's graph and assembly tests)."""
+STREAMS_NOISE_FACTOR = 10.0
+"""Runs on 2 and 3 CUDA streams against one stream, per history column: at most this many times
+the difference between two runs on one stream [-]. A GPU run is not bit-reproducible: the
+absorbing faces' and wheel loads' float32 atomics add in a varying order, and the velocities (and
+the fastener's dashpot force c·v) carry that noise at 1e-3 to 1e-2 of their largest value, the
+displacements at 1e-7 (measured on an H100: benchmarks/results/repeat_streams1_cuda_h100.txt).
+Two independent realisations of such rounding differ by a factor of a few; a race (a lost or
+doubled nodal force) would move the displacements by far more than 10 times their noise."""
+STREAMS_FLOOR = 1e-6
+"""... plus this floor relative to the column's largest magnitude [-] (about 10 float32 ulps),
+for columns that two one-stream runs happen to reproduce bit for bit."""
 
 
 def test_streams_give_the_same_run(device, run_dir, tmp_path):
     """``solver.streams``: the node forces (springs, absorbing faces, wheel contacts) on a side
     stream beside the element kernels (2, the default) and the Prony element group on a third (3)
-    compute the same numbers as one stream, with and without CUDA graphs: the displacements,
-    stresses, fastener and wheel forces and the car body's motion agree within float32 atomics'
-    rounding. On CUDA the preload is the host's exact solve (``run.preload_method = direct``): the
-    device CG's float32 dot products vary run to run, and so would the start. The velocity columns
-    are not compared: before the wheel arrives they hold the float32 force residual of the
-    preloaded track (~1e-5 m/s), noise whose last bits move with any change of summation order, so
-    their own largest value is no scale for them. On the CPU a step has one stream whatever the
-    setting (``streams_used`` = 1), and the run is bit for bit the default one."""
+    compute the same numbers as one stream, with and without CUDA graphs, up to the run-to-run
+    rounding of a GPU (measured here by repeating the one-stream run). The preload is the host's
+    exact solve (``run.preload_method = direct``), so that the device CG's varying float32 dot
+    products do not add to that noise. On the CPU a step has one stream whatever the setting
+    (``streams_used`` = 1), and the run is bit for bit the default one."""
     if not wp.get_device(device).is_cuda:
         out = tmp_path / "cpu3"
         assert main(["run", "--out", str(out), *SMALL, "--set", "solver.streams=3"]) == 0
@@ -94,23 +96,22 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
                                       np.load(run_dir / "histories.npz")["data"])
         return
     runs = {}
-    for streams, graph in [(1, True), (2, True), (3, True), (3, False)]:
-        out = tmp_path / f"s{streams}{graph}"
+    for label, streams, graph in [("ref", 1, True), ("repeat", 1, True), ("2", 2, True), ("3", 3, True),
+                                  ("3 eager", 3, False)]:
+        out = tmp_path / label.replace(" ", "_")
         assert main(["run", "--out", str(out), *SMALL, "--set", f"run.device={device}",
                      "--set", "run.preload_method=direct", "--set", f"solver.streams={streams}",
                      "--set", f"run.cuda_graph={str(graph).lower()}"]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["streams_used"] == streams
-        h = np.load(out / "histories.npz")
-        runs[(streams, graph)] = h["data"]
-        columns = [str(c) for c in h["columns"]]
-    keep = [i for i, c in enumerate(columns) if not (c.startswith("v:") or c.startswith("car_body_v"))]
-    assert len(keep) > 20 and "u:rail" in [columns[i] for i in keep]
-    ref = runs.pop((1, True))[:, keep]
+        runs[label] = np.load(out / "histories.npz")["data"]
+    ref = runs.pop("ref")
     scale = np.maximum(np.abs(ref).max(axis=0), 1e-30)
-    for key, data in runs.items():
-        np.testing.assert_allclose(data[:, keep] / scale, ref / scale, rtol=0, atol=STREAMS_ATOL,
-                                   err_msg=str(key))
+    noise = np.abs(runs.pop("repeat") - ref).max(axis=0) / scale
+    bound = STREAMS_NOISE_FACTOR * noise + STREAMS_FLOOR
+    for label, data in runs.items():
+        diff = np.abs(data - ref).max(axis=0) / scale
+        assert np.all(diff <= bound), (label, np.flatnonzero(diff > bound), diff[diff > bound], bound[diff > bound])
 
 
 def test_case_toml_reproduces_the_case(run_dir):
