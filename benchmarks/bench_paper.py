@@ -42,7 +42,7 @@ def main(argv=None):
     run_dir = Path(args.run_dir or f"benchmarks/results/run_{args.preset}_{args.width}_{tag}")
     s = run_case(case, run_dir, overwrite=True, progress=False)
     keys = ["status", "error", "elements", "nodes", "element_classes", "dt_s", "steps", "steps_done",
-            "build_s", "preload_s", "compile_s", "dynamic_run_s", "ms_per_step", "hourglass_to_internal",
+            "streams_used", "build_s", "preload_s", "compile_s", "dynamic_run_s", "ms_per_step", "hourglass_to_internal",
             "rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
             "ca_mortar_displacement_mm", "ca_mortar_compression_mm", "ca_mortar_acceleration_g",
             "base_displacement_mm", "wheel_rail_force_kN", "car_body_acceleration_m_s2", "energy",

@@ -72,7 +72,8 @@ STREAMS_NOISE_FACTOR = 10.0
 the difference between two runs on one stream [-]. A GPU run is not bit-reproducible: the
 absorbing faces' and wheel loads' float32 atomics add in a varying order, and the velocities (and
 the fastener's dashpot force c·v) carry that noise at 1e-3 to 1e-2 of their largest value, the
-displacements at 1e-7 (two runs with the CG preload on an H100: benchmarks/results/repeat_streams1_cuda_h100.txt).
+displacements at 1e-7 (two runs with the CG preload on an H100:
+benchmarks/results/repeat_streams1_cuda_h100.txt).
 Two independent realisations of such rounding differ by a factor of a few; a race (a lost or
 doubled nodal force) would move the displacements by far more than 10 times their noise."""
 STREAMS_FLOOR = 1e-6
