@@ -104,13 +104,21 @@ class Case:
     mesh: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        # the allowed values come from the modules that define them (imported here: loading a
+        # case file should not need them at import time)
+        from .solver import FORCE_ASSEMBLY_MODES, HOURGLASS_MODES, STREAM_COUNTS
+        from .track.mesh import PRESETS
+        from .track.model import FASTENER_MODELS
+
         def bad(key, value, allowed):
             raise CaseError(f"{key} = {value!r} is outside the allowed range {allowed}")
 
-        if self.preset not in ("coarse", "paper", "fine"):
-            bad("track.preset", self.preset, "coarse | paper | fine")
-        if self.model_width not in ("half", "full"):
-            bad("track.model_width", self.model_width, "half | full")
+        def one_of(key, value, options):
+            if value not in options:
+                bad(key, value, " | ".join(str(o) for o in options))
+
+        one_of("track.preset", self.preset, tuple(PRESETS))
+        one_of("track.model_width", self.model_width, ("half", "full"))
         if not (0 < self.speed <= 150.0) or not math.isfinite(self.speed):
             bad("vehicle.speed_kmh", self.speed * 3.6, "(0, 540] km/h")
         if not (-20.0 <= self.temperature <= 40.0):
@@ -119,26 +127,20 @@ class Case:
             bad("track.fastener_stiffness_kN_per_mm", self.fastener_stiffness / 1e6, "> 0 kN/mm")
         if not (self.fastener_damping >= 0):
             bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, ">= 0 kN*s/m")
-        if self.fastener_model not in ("distributed", "point"):
-            bad("track.fastener_model", self.fastener_model, "distributed | point")
+        one_of("track.fastener_model", self.fastener_model, FASTENER_MODELS)
         if self.irregularity_class not in range(0, 7):
             bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
         if self.slabs < 3 or self.slabs % 2 == 0:
             bad("track.slabs", self.slabs, "odd integers >= 3")
-        if self.window not in ("bogie", "full"):
-            bad("run.window", self.window, "bogie | full")
+        one_of("run.window", self.window, ("bogie", "full"))
         if self.duration < 0:
             bad("run.duration_s", self.duration, ">= 0 s")
-        if self.hourglass not in ("stiffness", "viscous", "enhanced"):
-            bad("solver.hourglass", self.hourglass, "stiffness | viscous | enhanced")
+        one_of("solver.hourglass", self.hourglass, tuple(m for m in HOURGLASS_MODES if m != "none"))
         if not (0 < self.safety_factor <= 1):
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
-        if self.preload_method not in ("auto", "cg", "host", "direct"):
-            bad("run.preload_method", self.preload_method, "auto | cg | host | direct")
-        if self.force_assembly not in ("gather", "atomic"):
-            bad("solver.force_assembly", self.force_assembly, "gather | atomic")
-        if self.streams not in (1, 2, 3):
-            bad("solver.streams", self.streams, "1 | 2 | 3")
+        one_of("run.preload_method", self.preload_method, ("auto", "cg", "host", "direct"))
+        one_of("solver.force_assembly", self.force_assembly, FORCE_ASSEMBLY_MODES)
+        one_of("solver.streams", self.streams, STREAM_COUNTS)
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:

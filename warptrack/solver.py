@@ -37,6 +37,9 @@ ELEMENT_BLOCK_DIM = 128
 #: Ways the element forces reach the nodes (:attr:`SolverConfig.force_assembly`).
 FORCE_ASSEMBLY_MODES = ("gather", "atomic")
 
+#: Allowed :attr:`SolverConfig.streams`.
+STREAM_COUNTS = (1, 2, 3)
+
 
 @dataclass(frozen=True, kw_only=True)
 class SolverConfig:
@@ -89,7 +92,7 @@ class SolverConfig:
             raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
         if self.force_assembly not in FORCE_ASSEMBLY_MODES:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
-        if not (isinstance(self.streams, int) and 1 <= self.streams <= 3):
+        if not (isinstance(self.streams, int) and self.streams in STREAM_COUNTS):
             raise ValueError(f"streams = {self.streams!r} is not an integer in [1, 3]")
 
 
