@@ -21,6 +21,8 @@
 #   coarse_full_direct  the same with run.preload_method = direct (the CPU's exact preload)
 #   fine2   a uniform 2x refinement of the fine preset (half model, ~2.1M hexahedra) with
 #           mesh.subgrade_grading = $GRADING: the fourth level of the convergence study
+#   paper_streams3  the paper's case with solver.streams = 3 (timing)
+#   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz (a call returns at most 8 files)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -32,8 +34,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
 left() { echo $(( DEADLINE - $(date +%s) )); }
 cap() {  # cap SECONDS: the smaller of SECONDS and the time left
   local l; l=$(left); [ "$1" -lt "$l" ] && echo "$1" || echo "$l"; }
-keep() {  # copy a run's small files under $OUT/runs/$1
-  mkdir -p $OUT/runs/$1 && cp /tmp/runs/$1/{summary.json,case.toml,histories.npz} $OUT/runs/$1/ 2>/dev/null; }
+keep() {  # copy a run's small files (and its plots) under $OUT/runs/$1
+  mkdir -p $OUT/runs/$1 && cp /tmp/runs/$1/{summary.json,case.toml,histories.npz} /tmp/runs/$1/*.png $OUT/runs/$1/ 2>/dev/null; }
 run_case() {  # run_case LABEL CAP ARGS...: benchmarks/bench_paper.py on cuda:0
   local label=$1 c; c=$(cap "$2"); shift 2
   [ "$c" -gt 10 ] || return 0
@@ -48,6 +50,8 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
     paper) run_case paper_full 90 --width full; cp /tmp/runs/paper_full/figure10_histories.png $OUT/ 2>/dev/null ;;
+    paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
+    pack) [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
     graded) for pr in coarse paper fine; do
            run_case ${pr}_half_graded 150 --preset $pr --width half --set mesh.subgrade_grading=${GRADING:-1.3}

@@ -114,27 +114,30 @@ class MeshPreset:
 
 
 PRESETS = {
+    # The three presets are one family: paper halved (coarse) and doubled (fine) along every
+    # direction whose count allows it, so that coarse -> paper -> fine refines the same directions
+    # twice (mesh convergence, README). Not refined: the rail's cross-section (its foot and head
+    # boxes), and the lug boss's and notches' radial cells from coarse to paper (one cell each).
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
     # positions and both ends of each slab, so 21 slabs cannot go below ~200 x cells.
     "coarse": MeshPreset(
         name="coarse", rail_cells_per_fastener=3, rail_web_cells=1, track_cells_per_fastener=1,
-        slab_dy=0.6, base_dy=0.3, subgrade_dy=2.5, patch_y_cells=1,
+        slab_dy=0.5, base_dy=0.6, subgrade_dy=2.5, patch_extent_y=0.45, patch_y_cells=1,
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
     ),
-    # About the paper's 100,440 C3D8R elements for the full-width model.
+    # About the paper's 100,440 C3D8R elements for the full-width model (108,800).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.25, base_dy=0.3, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=2,
-        slab_cells_z=2, ca_cells_z=1, base_cells_z=2, surface_cells_z=1, bottom_cells_z=2, body_cells_z=3,
+        slab_cells_z=2, ca_cells_z=2, base_cells_z=2, surface_cells_z=2, bottom_cells_z=2, body_cells_z=2,
     ),
     # Twice the paper's density along every direction (rail, track bed and subgrade; about 8x
-    # the elements): every count doubled, every size halved, so that coarse -> paper -> fine is a
-    # uniform refinement from paper on.
+    # the elements): every count doubled, every size halved.
     "fine": MeshPreset(
         name="fine", rail_cells_per_fastener=12, rail_web_cells=4, track_cells_per_fastener=4,
         slab_dy=0.125, base_dy=0.15, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=4,
         boss_radial_cells=2, notch_radial_cells=2,
-        slab_cells_z=4, ca_cells_z=2, base_cells_z=4, surface_cells_z=2, bottom_cells_z=4, body_cells_z=6,
+        slab_cells_z=4, ca_cells_z=4, base_cells_z=4, surface_cells_z=4, bottom_cells_z=4, body_cells_z=4,
     ),
 }
 
