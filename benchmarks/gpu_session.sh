@@ -22,6 +22,8 @@
 #   fine2   a uniform 2x refinement of the fine preset (half model, ~2.1M hexahedra) with
 #           mesh.subgrade_grading = $GRADING: the fourth level of the convergence study
 #   paper_streams3  the paper's case with solver.streams = 3 (timing)
+#   paper_previous  the paper's case on the presets before 326ff1c (one cell through the CA mortar
+#           and the subgrade surface, three through the body): the timing baseline on the same machine
 #   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz (a call returns at most 8 files)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
@@ -51,6 +53,8 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
     paper) run_case paper_full 90 --width full; cp /tmp/runs/paper_full/figure10_histories.png $OUT/ 2>/dev/null ;;
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
+    paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
+             --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
     pack) [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
     graded) for pr in coarse paper fine; do
