@@ -51,7 +51,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     bench) timeout "$(cap 75)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
              --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
-    paper) run_case paper_full 90 --width full; cp /tmp/runs/paper_full/figure10_histories.png $OUT/ 2>/dev/null ;;
+    paper) run_case paper_full 90 --width full ;;  # its plots are kept with the run (keep)
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
     paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
              --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
