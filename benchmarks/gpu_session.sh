@@ -14,7 +14,7 @@
 #   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py)
 #   paper_atomic  the paper's case with solver.force_assembly = "atomic"
 #   graded  coarse, paper and fine presets (half model) with mesh.subgrade_grading = $GRADING
-#           (default 1.3), for the mesh convergence of issue 6
+#           (default 1.3), for the mesh convergence of issue 6 (presets: $GRADED_PRESETS)
 #   preload preload_check.py (device CG against the host's float64 CG) on $PRELOAD_CASES
 #           (default "coarse:full paper:full")
 #   coarse_full  the coarse case full width (its CPU run: CA mortar acceleration 0.391 g)
@@ -57,7 +57,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
     pack) [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
-    graded) for pr in coarse paper fine; do
+    graded) for pr in ${GRADED_PRESETS:-coarse paper fine}; do
            run_case ${pr}_half_graded 150 --preset $pr --width half --set mesh.subgrade_grading=${GRADING:-1.3}
          done ;;
     preload) for pc in ${PRELOAD_CASES:-coarse:full paper:full}; do
