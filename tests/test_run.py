@@ -75,10 +75,25 @@ the fastener's dashpot force c·v) carry that noise at 1e-3 to 1e-2 of their lar
 displacements at 1e-7 (two runs with the CG preload on an H100:
 benchmarks/results/repeat_streams1_cuda_h100.txt).
 Two independent realisations of such rounding differ by a factor of a few; a race (a lost or
-doubled nodal force) would move the displacements by far more than 10 times their noise."""
+doubled nodal force) would move the displacements by far more than 10 times their noise.
+The noise of a column is taken as the largest of its kind's (:func:`_noise_kind`: the
+displacements, velocities, stresses, spring forces, wheel forces and car-body states each share
+one amplification of the rounding): one repeat can reproduce a single column almost exactly by
+chance. On an H100 (9a62a1e) a repeat differed in wheel_force_0 by 2.4e-7 of its peak, and the
+three-stream run by 1.5e-5, the size the recorded repeat shows for that column (1.3e-5)."""
 STREAMS_FLOOR = 1e-6
 """... plus this floor relative to the column's largest magnitude [-] (about 10 float32 ulps),
 for columns that two one-stream runs happen to reproduce bit for bit."""
+
+
+def _noise_kind(column: str) -> str:
+    """The kind of a history column for the noise estimate: its prefix ('u:rail' -> 'u'), or the
+    name without its trailing index ('wheel_force_0' -> 'wheel_force'), or the car-body group."""
+    if ":" in column:
+        return column.split(":", 1)[0]
+    if column.startswith("car_body"):
+        return "car_body"
+    return column.rstrip("0123456789").rstrip("_")
 
 
 def test_streams_give_the_same_run(device, run_dir, tmp_path):
@@ -109,6 +124,8 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     ref = runs.pop("ref")
     scale = np.maximum(np.abs(ref).max(axis=0), 1e-30)
     noise = np.abs(runs.pop("repeat") - ref).max(axis=0) / scale
+    kinds = np.array([_noise_kind(str(c)) for c in np.load(tmp_path / "ref" / "histories.npz")["columns"]])
+    noise = np.array([noise[kinds == k].max() for k in kinds])
     bound = STREAMS_NOISE_FACTOR * noise + STREAMS_FLOOR
     for label, data in runs.items():
         diff = np.abs(data - ref).max(axis=0) / scale
