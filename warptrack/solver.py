@@ -93,7 +93,7 @@ class SolverConfig:
         if self.force_assembly not in FORCE_ASSEMBLY_MODES:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
         if not (isinstance(self.streams, int) and self.streams in STREAM_COUNTS):
-            raise ValueError(f"streams = {self.streams!r} is not an integer in [1, 3]")
+            raise ValueError(f"streams = {self.streams!r} is not an integer in [{min(STREAM_COUNTS)}, {max(STREAM_COUNTS)}]")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
