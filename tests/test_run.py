@@ -120,11 +120,12 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
                      "--set", f"run.cuda_graph={str(graph).lower()}"]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["streams_used"] == streams
-        runs[label] = np.load(out / "histories.npz")["data"]
+        histories = np.load(out / "histories.npz")
+        runs[label], columns = histories["data"], histories["columns"]
     ref = runs.pop("ref")
     scale = np.maximum(np.abs(ref).max(axis=0), 1e-30)
     noise = np.abs(runs.pop("repeat") - ref).max(axis=0) / scale
-    kinds = np.array([_noise_kind(str(c)) for c in np.load(tmp_path / "ref" / "histories.npz")["columns"]])
+    kinds = np.array([_noise_kind(str(c)) for c in columns])  # the same columns in every run
     noise = np.array([noise[kinds == k].max() for k in kinds])
     bound = STREAMS_NOISE_FACTOR * noise + STREAMS_FLOOR
     for label, data in runs.items():
