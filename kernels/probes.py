@@ -16,7 +16,9 @@ def record_probes(
     # Model:
     probe_node: wp.array(dtype=wp.int32),
     probe_node_dof: wp.array(dtype=wp.int32),
+    probe_hex_start: wp.array(dtype=wp.int32),
     probe_hex: wp.array(dtype=wp.int32),
+    probe_hex_weight: wp.array(dtype=wp.float64),
     probe_hex_component: wp.array(dtype=wp.int32),
     probe_connector: wp.array(dtype=wp.int32),
     probe_spring: wp.array(dtype=wp.int32),
@@ -34,7 +36,11 @@ def record_probes(
 ):
     """Columns: time, node displacements (dof), node velocities (dof), element stress
     components, connector forces (z), multi-point spring forces, then the ``extra`` values
-    (vehicle quantities)."""
+    (vehicle quantities).
+
+    Stress probe k is the weighted sum Σ w σ_e[component k] over its elements
+    ``probe_hex[probe_hex_start[k]:probe_hex_start[k + 1]]`` (one element of weight 1: that
+    element's value; several: e.g. a recovered point value), summed in float64."""
     row = record_count[0]
     if row >= history.shape[0]:
         return
@@ -47,8 +53,11 @@ def record_probes(
     for k in range(probe_node.shape[0]):
         history[row, c] = wp.float64(node_v[probe_node[k]][probe_node_dof[k]])
         c += 1
-    for k in range(probe_hex.shape[0]):
-        history[row, c] = wp.float64(hex_stress[probe_hex[k]][probe_hex_component[k]])
+    for k in range(probe_hex_component.shape[0]):
+        acc = wp.float64(0.0)
+        for j in range(probe_hex_start[k], probe_hex_start[k + 1]):
+            acc += probe_hex_weight[j] * wp.float64(hex_stress[probe_hex[j]][probe_hex_component[k]])
+        history[row, c] = acc
         c += 1
     for k in range(probe_connector.shape[0]):
         history[row, c] = wp.float64(connector_force[probe_connector[k]][2])

@@ -14,9 +14,9 @@ from warptrack.mesh import face_area_vectors, hex_geometry
 from warptrack.track.geometry import TrackGeometry
 from warptrack.track.materials import TABLE7, ca_mortar_material, track_materials
 from warptrack.track.mesh import (PRESETS, MeshCheck, MeshPreset, build_track_mesh, polygon_area_deficit,
-                                  quad_areas)
+                                  probe_zone, quad_areas, track_x_lines)
 from warptrack.track.model import PART_NAMES, TrackOptions, build_track_builder, build_track_model, track_hex_count
-from warptrack.track.probes import ca_mortar_profile, paper_probe, probe_point
+from warptrack.track.probes import ca_mortar_profile, paper_probe, point_stress_weights, probe_point
 
 #: Volumes are sums of exact hexahedron volumes of flat-faced elements: only rounding remains.
 ROUNDING_RTOL = 1e-9
@@ -352,15 +352,71 @@ def test_ca_mortar_profile(half):
     g, mesh = info.geometry, b.mesh
     prof = ca_mortar_profile(mesh, info)
     xc = 10 * g.slab_pitch + g.slab_length / 2
-    # coarse: no node line at the slab centre (one cell per fastener interval); fasteners 5-8, end
-    assert prof.labels == ["fastener 5", "fastener 6", "fastener 7", "fastener 8", "end"]
-    np.testing.assert_allclose(prof.distance_from_centre, [0.3145, 0.9435, 1.5725, 2.2015, 2.481], atol=COORD_TOL)
+    # coarse: two cells per fastener interval on the probe slab (its probe zone), so a node line
+    # at the slab centre; then fasteners 5-8 and the end
+    assert prof.labels == ["centre", "fastener 5", "fastener 6", "fastener 7", "fastener 8", "end"]
+    np.testing.assert_allclose(prof.distance_from_centre, [0.0, 0.3145, 0.9435, 1.5725, 2.2015, 2.481],
+                               atol=COORD_TOL)
     np.testing.assert_allclose(mesh.nodes[prof.top_nodes][:, 0] - xc, prof.distance_from_centre, atol=COORD_TOL)
     np.testing.assert_allclose(mesh.nodes[prof.bottom_nodes][:, 2], g.z_base_top, atol=COORD_TOL)
     assert np.isin(prof.elements, mesh.hex_set("ca_mortar")).all()
     # the element at the slab end lies inside the slab (not in the gap)
     cx = mesh.nodes[mesh.hexes[prof.elements[-1]]][:, 0]
     assert cx.max() <= g.slab_x1[10] + COORD_TOL
+    # each position's point value is a weighted mean of CA mortar elements (weights sum to 1)
+    for pe, pw in zip(prof.point_elements, prof.point_weights):
+        assert np.isin(pe, mesh.hex_set("ca_mortar")).all()
+        assert math.isclose(pw.sum(), 1.0, rel_tol=ROW_ROUNDING * len(pw)) and (pw > 0).all()
+
+
+def test_point_stress_weights(half):
+    """The recovered point value (volume-weighted nodal means, trilinear interpolation) at the
+    paper's probe point, the CA mortar's mid-depth under the 4th fastener.
+
+    Closed forms: the weights sum to 1, so a constant field is exact. A field linear in x and z is
+    reproduced exactly there: the cells around the fastener are equal along x (inside the probe
+    zone), and through the layer's thickness the nodal means of the top and the bottom nodes
+    both sit at the cells' mid-depth, whose mean the point takes. Rounding only (float64).
+    """
+    b, info = half
+    mesh = b.mesh
+    pp = paper_probe(mesh, info)
+    ca = mesh.hex_set("ca_mortar")
+    assert np.isin(pp.ca_point_elements, ca).all() and (pp.ca_point_weights > 0).all()
+    assert math.isclose(pp.ca_point_weights.sum(), 1.0, rel_tol=ROW_ROUNDING * len(pp.ca_point_weights))
+    np.testing.assert_allclose(pp.ca_point, (pp.x, pp.y, 0.5 * (info.geometry.z_ca_top + info.geometry.z_base_top)))
+    c = mesh.nodes[mesh.hexes[pp.ca_point_elements]].mean(axis=1)
+    field = 3.0 + 2.0 * c[:, 0] - 5.0 * c[:, 2]
+    exact = 3.0 + 2.0 * pp.ca_point[0] - 5.0 * pp.ca_point[2]
+    assert math.isclose(pp.ca_point_weights @ field, exact, rel_tol=1e-12)
+    # the element value is not the point value: its centroid lies half a cell from the fastener
+    assert abs(mesh.nodes[mesh.hexes[pp.ca_element]].mean(axis=0)[0] - pp.x) > 0.1
+    with pytest.raises(ValueError, match="lies in no ca_mortar element"):
+        point_stress_weights(mesh, (pp.x, pp.y, 5.0), "ca_mortar")
+
+
+def test_probe_zone_lines():
+    """The probe zone: cells ``probe_refinement`` times shorter from the 2nd to the 7th fastener of
+    the middle slab, the preset's cells elsewhere (fastener spacing / cells, rounding only)."""
+    g = TrackGeometry()
+    p = PRESETS["coarse"]
+    zone = probe_zone(g, p)
+    assert zone == (g.fastener_x[10][1], g.fastener_x[10][-2])
+    xs = track_x_lines(g, p)
+    dx = np.diff(xs)
+    mid = 0.5 * (xs[1:] + xs[:-1])
+    inside = (mid > zone[0]) & (mid < zone[1])
+    np.testing.assert_allclose(dx[inside], g.fastener_spacing / 2, rtol=1e-9)
+    between_fasteners = ~inside & np.isclose(dx, g.fastener_spacing, rtol=1e-9)
+    assert inside.sum() == 2 * 5 and between_fasteners.sum() == 20 * 7 + 2  # 5 bays refined; the rest one cell
+    assert probe_zone(g, MeshPreset(probe_slabs=0)) is None
+    assert probe_zone(g, MeshPreset(probe_slabs=3, probe_refinement=1)) is None
+    with pytest.raises(ValueError, match=r"probe_slabs = 2 is outside \{0, 1, 3, 5"):
+        MeshPreset(probe_slabs=2)
+    with pytest.raises(ValueError, match=r"probe_slabs = 23 is outside \[0, 21\]"):
+        probe_zone(g, MeshPreset(probe_slabs=23, probe_refinement=2))
+    with pytest.raises(ValueError, match=r"probe_refinement = 0 is outside \[1, 64\]"):
+        MeshPreset(probe_refinement=0)
 
 
 def test_probe_point(half):

@@ -29,8 +29,8 @@ class RunError(RuntimeError):
 @dataclass
 class ProbeSet:
     """What to record each sample: named columns of node DOFs (displacement and velocity), element
-    stress components, connector forces (z), multi-point spring forces and extra device values
-    (float64, e.g. vehicle ones).
+    stress components (of one element, or a weighted sum over elements), connector forces (z),
+    multi-point spring forces and extra device values (float64, e.g. vehicle ones).
 
     Column names: ``time``, then ``u:<name>`` per node probe, ``v:<name>`` per node probe,
     ``s:<name>`` per stress probe, ``f:<name>`` per connector probe, ``f:<name>`` per spring
@@ -41,7 +41,8 @@ class ProbeSet:
     node_ids: list[int] = field(default_factory=list)
     node_dofs: list[int] = field(default_factory=list)
     hex_names: list[str] = field(default_factory=list)
-    hex_ids: list[int] = field(default_factory=list)
+    hex_ids: list[list[int]] = field(default_factory=list)
+    hex_weights: list[list[float]] = field(default_factory=list)
     hex_components: list[int] = field(default_factory=list)
     connector_names: list[str] = field(default_factory=list)
     connector_ids: list[int] = field(default_factory=list)
@@ -55,8 +56,20 @@ class ProbeSet:
         self.node_dofs.append(int(dof))
 
     def add_stress(self, name, hex_id, component=2):
+        """Stress ``component`` (Voigt: xx, yy, zz, yz, xz, xy) of element ``hex_id`` [Pa]."""
+        self.add_stress_sum(name, [hex_id], [1.0], component)
+
+    def add_stress_sum(self, name, hex_ids, weights, component=2):
+        """Σ w_e σ_e[component] over elements ``hex_ids`` with ``weights`` [-] (e.g. the weights of
+        :func:`warptrack.track.probes.point_stress_weights`) [Pa]."""
+        ids = [int(e) for e in np.atleast_1d(hex_ids)]
+        w = [float(x) for x in np.atleast_1d(weights)]
+        if not ids or len(ids) != len(w):
+            raise ValueError(f"stress probe {name!r}: {len(ids)} elements and {len(w)} weights "
+                             "(need as many weights as elements, at least one)")
         self.hex_names.append(name)
-        self.hex_ids.append(int(hex_id))
+        self.hex_ids.append(ids)
+        self.hex_weights.append(w)
         self.hex_components.append(int(component))
 
     def add_connector(self, name, connector):
@@ -101,7 +114,10 @@ class Recorder:
 
         self._node = ints(probes.node_ids)
         self._dof = ints(probes.node_dofs)
-        self._hex = ints(probes.hex_ids)
+        self._hex_start = ints(np.concatenate([[0], np.cumsum([len(i) for i in probes.hex_ids])]))
+        self._hex = ints([e for ids in probes.hex_ids for e in ids])
+        self._hex_w = wp.array(np.asarray([w for ws in probes.hex_weights for w in ws], dtype=np.float64),
+                               dtype=wp.float64, device=d)
         self._comp = ints(probes.hex_components)
         self._con = ints(probes.connector_ids)
         self._spring = ints(probes.spring_ids)
@@ -112,7 +128,7 @@ class Recorder:
                       inputs=[self._env_hex, state.hex_stress, self.count],
                       outputs=[self._env_ref, self.envelope], device=self.model.device)
         wp.launch(k_probes.record_probes, dim=1,
-                  inputs=[self._node, self._dof, self._hex, self._comp, self._con, self._spring,
+                  inputs=[self._node, self._dof, self._hex_start, self._hex, self._hex_w, self._comp, self._con, self._spring,
                           state.time, state.node_u, state.node_v, state.hex_stress, state.connector_force,
                           state.spring_force, self._empty, self.count],
                   outputs=[self.history], device=self.model.device)

@@ -15,7 +15,11 @@ field measurement sees them; downward displacement and compressive stress positi
 - ``rail_head_displacement_mm``: the same at the rail-top centreline node (includes that
   mesh-dependent indentation; for comparison with models that report the rail top) [mm].
 - ``ca_mortar_compression_mm``: max of Δu_z(bottom) − Δu_z(top) of the CA mortar there [mm].
-- ``ca_mortar_stress_kPa``: max of −Δσ_zz of the CA mortar element under the fastener [kPa].
+- ``ca_mortar_stress_kPa``: max of −Δσ_zz of the CA mortar at mid-depth under the fastener, at
+  that fixed point (the recovered value of :func:`~warptrack.track.probes.point_stress_weights`)
+  [kPa].
+- ``ca_mortar_element_stress_kPa``: the same of the CA mortar element under the fastener (its
+  one-point value, at its centroid, which moves with the mesh) [kPa].
 - ``ca_mortar_acceleration_g``: max |a_z| of the CA mortar top [g], a = dv/dt at the record
   interval, low-pass filtered at :data:`ACCELERATION_CUTOFF_HZ` (zero phase).
 - ``fastener_force_kN``: max vertical force of the probe fastener (sum over its node pairs) [kN].
@@ -49,7 +53,7 @@ END_AFTER_PROBE = 3.0
 SUMMARY_KEYS = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_displacement_mm",
                 "ca_mortar_compression_mm", "ca_mortar_stress_kPa", "ca_mortar_acceleration_g",
                 "base_displacement_mm", "fastener_force_kN", "wheel_rail_force_kN",
-                "car_body_acceleration_m_s2", "rail_head_displacement_mm")
+                "car_body_acceleration_m_s2", "rail_head_displacement_mm", "ca_mortar_element_stress_kPa")
 
 
 @dataclass
@@ -145,15 +149,17 @@ def build_scenario(case: Case) -> Scenario:
                        ("ca_top", probe.ca_top_node), ("ca_bottom", probe.ca_bottom_node),
                        ("base", probe.base_top_node)]:
         probes.add_node(name, node, 2)
-    probes.add_stress("ca_mortar", probe.ca_element, 2)
+    probes.add_stress_sum("ca_mortar", probe.ca_point_elements, probe.ca_point_weights, 2)
+    probes.add_stress("ca_mortar_element", probe.ca_element, 2)
     for i, c in enumerate(np.atleast_1d(probe.vertical_connectors)):
         probes.add_connector(f"fastener_{i}", int(c))
     for i, c in enumerate(np.atleast_1d(probe.vertical_springs)):
         probes.add_spring(f"fastener_spring_{i}", int(c))
-    for label, top, el in zip(profile.labels, profile.top_nodes, profile.elements):
+    for label, top, pe, pw in zip(profile.labels, profile.top_nodes, profile.point_elements,
+                                  profile.point_weights):
         key = label.replace(" ", "_")
         probes.add_node(f"profile_{key}", int(top), 2)
-        probes.add_stress(f"profile_{key}", int(el), 2)
+        probes.add_stress_sum(f"profile_{key}", pe, pw, 2)
     contacts = vehicle.system.contact_count
     extras = [
         ([f"wheel_force_{k}" for k in range(contacts)], lambda s: s.extensions["vehicle"].wheel_force),
@@ -220,8 +226,9 @@ def summarize(sc: Scenario, columns: list[str], rows: np.ndarray, u_ref: np.ndar
     out["ca_mortar_displacement_mm"] = 1e3 * float(np.max(-du("ca_top", p.ca_top_node)))
     out["base_displacement_mm"] = 1e3 * float(np.max(-du("base", p.base_top_node)))
     out["ca_mortar_compression_mm"] = 1e3 * float(np.max(du("ca_bottom", p.ca_bottom_node) - du("ca_top", p.ca_top_node)))
-    s0 = rows[0, col["s:ca_mortar"]]
-    out["ca_mortar_stress_kPa"] = 1e-3 * float(np.max(-(rows[:, col["s:ca_mortar"]] - s0)))
+    for key, name in (("ca_mortar_stress_kPa", "s:ca_mortar"), ("ca_mortar_element_stress_kPa", "s:ca_mortar_element")):
+        s = rows[:, col[name]]
+        out[key] = 1e-3 * float(np.max(-(s - s[0])))
     a_ca = lowpass_derivative(t, rows[:, col["v:ca_top"]])
     out["ca_mortar_acceleration_g"] = float(np.max(np.abs(a_ca)) / GRAVITY)
     fcols = [c for c in columns if c.startswith("f:fastener_")]

@@ -72,6 +72,13 @@ class MeshPreset:
             notch circle to the patch edge [-].
         slab_cells_z, ca_cells_z, base_cells_z, surface_cells_z, bottom_cells_z, body_cells_z:
             elements through each layer [-].
+        probe_slabs: the middle slabs (an odd count, centred on the probe slab; 0: none) whose
+            track bed is refined along x between their second and second-last fastener [-].
+        probe_refinement: factor on ``track_cells_per_fastener`` there [-]. Why: the CA mortar's
+            vertical stress peaks under each fastener, over about half the fastener spacing
+            (seen on the fine mesh, README "Mesh convergence"); a cell of half a spacing or more
+            averages that peak away, so the paper's probe needs cells of a quarter spacing or
+            less there, which the rest of the 106 m does not.
     """
 
     name: str = "custom"
@@ -94,11 +101,13 @@ class MeshPreset:
     surface_cells_z: int = 1
     bottom_cells_z: int = 2
     body_cells_z: int = 2
+    probe_slabs: int = 0
+    probe_refinement: int = 1
 
     def __post_init__(self):
         ints = ["rail_cells_per_fastener", "rail_web_cells", "track_cells_per_fastener", "patch_y_cells",
                 "boss_radial_cells", "notch_radial_cells", "slab_cells_z", "ca_cells_z", "base_cells_z",
-                "surface_cells_z", "bottom_cells_z", "body_cells_z"]
+                "surface_cells_z", "bottom_cells_z", "body_cells_z", "probe_refinement"]
         for n in ints:
             v = getattr(self, n)
             if not (isinstance(v, int) and 1 <= v <= 64):
@@ -107,6 +116,10 @@ class MeshPreset:
             v = getattr(self, n)
             if not (math.isfinite(v) and 0.01 <= v <= 10.0):
                 raise ValueError(f"MeshPreset.{n} = {v!r} is outside [0.01, 10] m")
+        if not (isinstance(self.probe_slabs, int) and 0 <= self.probe_slabs <= 63
+                and (self.probe_slabs == 0 or self.probe_slabs % 2 == 1)):
+            raise ValueError(f"MeshPreset.probe_slabs = {self.probe_slabs!r} is outside {{0, 1, 3, 5, ..., 63}} "
+                             "(an odd count: the slabs are centred on the middle one)")
         if not (math.isfinite(self.subgrade_grading) and 1.0 <= self.subgrade_grading <= 3.0):
             raise ValueError(f"MeshPreset.subgrade_grading = {self.subgrade_grading!r} is outside [1, 3]")
         if not (0.2 <= self.boss_core_fraction <= 0.8):
@@ -118,18 +131,22 @@ PRESETS = {
     # direction whose count allows it, so that coarse -> paper -> fine refines the same directions
     # twice (mesh convergence, README). Not refined: the rail's cross-section (its foot and head
     # boxes), and the lug boss's and notches' radial cells from coarse to paper (one cell each).
+    # All three refine the probe slab's track bed twice along x (probe_refinement): the CA
+    # mortar's stress peak under the fastener is about half a fastener spacing wide.
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
     # positions and both ends of each slab, so 21 slabs cannot go below ~200 x cells.
     "coarse": MeshPreset(
         name="coarse", rail_cells_per_fastener=3, rail_web_cells=1, track_cells_per_fastener=1,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=2.5, patch_extent_y=0.45, patch_y_cells=1,
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
+        probe_slabs=1, probe_refinement=2,
     ),
     # About the paper's 100,440 C3D8R elements for the full-width model (108,800).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.25, base_dy=0.3, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=2,
         slab_cells_z=2, ca_cells_z=2, base_cells_z=2, surface_cells_z=2, bottom_cells_z=2, body_cells_z=2,
+        probe_slabs=1, probe_refinement=2,
     ),
     # Twice the paper's density along every direction (rail, track bed and subgrade; about 8x
     # the elements): every count doubled, every size halved.
@@ -138,6 +155,7 @@ PRESETS = {
         slab_dy=0.125, base_dy=0.15, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=4,
         boss_radial_cells=2, notch_radial_cells=2,
         slab_cells_z=4, ca_cells_z=4, base_cells_z=4, surface_cells_z=4, bottom_cells_z=4, body_cells_z=4,
+        probe_slabs=1, probe_refinement=2,
     ),
 }
 
@@ -212,16 +230,37 @@ def _lines(keys, h) -> np.ndarray:
     return np.array(out)
 
 
+def probe_zone(geom: TrackGeometry, preset: MeshPreset) -> tuple[float, float] | None:
+    """The x range [m] refined by ``preset.probe_refinement``: from the second fastener of the first
+    to the second-last fastener of the last of the ``preset.probe_slabs`` middle slabs (None when
+    there is none). The bays next to the slab ends stay as they are: the joint patch around the
+    lug boss reaches into them, and every joint keeps the same patch."""
+    if preset.probe_slabs == 0 or preset.probe_refinement == 1:
+        return None
+    if preset.probe_slabs > geom.slab_count:
+        raise ValueError(f"MeshPreset.probe_slabs = {preset.probe_slabs} is outside [0, {geom.slab_count}] "
+                         f"(the model's slab count)")
+    mid = (geom.slab_count - 1) // 2
+    first, last = mid - preset.probe_slabs // 2, mid + preset.probe_slabs // 2
+    if geom.fasteners_per_slab < 3:
+        raise ValueError(f"MeshPreset.probe_slabs = {preset.probe_slabs}: a probe zone needs at least 3 fasteners "
+                         f"per slab (the model has {geom.fasteners_per_slab})")
+    return float(geom.fastener_x[first][1]), float(geom.fastener_x[last][-2])
+
+
 def track_x_lines(geom: TrackGeometry, preset: MeshPreset) -> np.ndarray:
-    """x lines of the track bed [m]: slab ends, every fastener, subdivisions between them."""
+    """x lines of the track bed [m]: slab ends, every fastener, subdivisions between them
+    (``probe_refinement`` times finer inside :func:`probe_zone`)."""
     h = geom.fastener_spacing / preset.track_cells_per_fastener
+    zone = probe_zone(geom, preset)
     keys = []
     for x0, x1, xf in zip(geom.slab_x0, geom.slab_x1, geom.fastener_x):
         keys += [x0, *xf, x1]
     xs = [keys[0]]
     for a, b in zip(keys[:-1], keys[1:]):
-        xs += _fill(a, b, h)  # a gap (x1 -> next x0) is one cell when shorter than h
-    return np.array(xs)
+        inside = zone is not None and zone[0] - 1e-9 <= a and b <= zone[1] + 1e-9
+        xs += _fill(a, b, h / preset.probe_refinement if inside else h)  # a gap (x1 -> next x0) is
+    return np.array(xs)  # one cell when shorter than h
 
 
 def track_y_lines(geom: TrackGeometry, preset: MeshPreset, spread: float) -> tuple[np.ndarray, float]:

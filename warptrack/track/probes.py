@@ -7,6 +7,17 @@
   (Figure 18): the slab centre, every fastener on the way and the slab end.
 * :func:`probe_point`: any point: the nearest node (of a part, optionally) and the element that
   contains it.
+* :func:`point_stress_weights`: an element field (a stress component) at a fixed point of a
+  part, as weights over that part's elements: the volume-weighted nodal average of the one-point
+  values (what ABAQUS's averaged nodal output does), interpolated with the containing element's
+  trilinear shape functions.
+
+Why a point value besides the element value: a one-point element reports its stress at its
+centroid, and the centroid of the element "at" a probe moves as the mesh is refined (the CA mortar
+element under the fastener has its centroid 0.315, 0.157 and 0.079 m from the fastener in the
+coarse, paper and fine presets). The element value then samples different points of the layer on
+different meshes, and a refinement study of it mixes mesh error with the sampling position. The
+recovered value at a fixed point is one quantity on every mesh.
 
 The CA mortar element "at" a node is one of the (up to four) elements around the vertical line
 through it: the one whose centroid is nearest the probe point, ties broken towards the slab centre
@@ -20,10 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mesh import HEX_FACES, Mesh, face_area_vectors
+from ..mesh import HEX_FACES, HEX_XI, Mesh, face_area_vectors, hex_geometry
 
 #: A point is inside a hexahedron if it is at most this far outside each face plane [m].
 INSIDE_TOL = 1e-9
+#: Point-value weights at or below this are rounding of a zero shape value [-].
+WEIGHT_FLOOR = 1e-12
 
 
 @dataclass
@@ -47,6 +60,8 @@ class PaperProbe:
             the fastener (ca_top_node is the slab's bottom node, ca_bottom_node the base's top node:
             the layers are tied).
         ca_element, ca_elements: the chosen CA mortar element and all around the line.
+        ca_point [m]: the CA mortar's mid-depth point on the line; ca_point_elements,
+            ca_point_weights: :func:`point_stress_weights` there (the stress at that fixed point).
         fastener_index: row in TrackInfo.fastener_*; fastener_connectors [P, 3]; vertical_connectors [P]
             (point fastener; empty for the distributed one); fastener_springs [6] and
             vertical_springs [1] (distributed fastener; empty for the point one).
@@ -64,6 +79,9 @@ class PaperProbe:
     base_top_node: int
     ca_element: int
     ca_elements: np.ndarray
+    ca_point: np.ndarray
+    ca_point_elements: np.ndarray
+    ca_point_weights: np.ndarray
     fastener_index: int
     fastener_connectors: np.ndarray
     vertical_connectors: np.ndarray
@@ -77,6 +95,8 @@ class CAProfile:
 
     Attributes:
         x [m], distance_from_centre [m], top_nodes, bottom_nodes, elements: shape [n] each;
+        point_elements, point_weights: per position, :func:`point_stress_weights` at the CA
+            mortar's mid-depth there (lists of n arrays);
         labels: "centre", "fastener k" (1-based), "end".
     """
 
@@ -87,6 +107,8 @@ class CAProfile:
     top_nodes: np.ndarray
     bottom_nodes: np.ndarray
     elements: np.ndarray
+    point_elements: list
+    point_weights: list
     labels: list
 
 
@@ -120,6 +142,64 @@ def containing_element(mesh: Mesh, point, hexes: np.ndarray | None = None) -> in
         if np.all(np.einsum("fi,fi->f", n, p - c) <= INSIDE_TOL * np.linalg.norm(n, axis=1)):
             return int(e)
     return -1
+
+
+def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.ndarray:
+    """Parametric coordinates (ξ, η, ζ) of ``point`` [m] in the hexahedron with ``corners`` [8, 3]
+    [m] (C3D8 order): Newton's method on the trilinear map (exact in one step for a box)."""
+    p = np.asarray(point, dtype=np.float64)
+    xi = np.zeros(3)
+    for _ in range(iterations):
+        t = 1.0 + HEX_XI * xi  # [8, 3]
+        N = t.prod(axis=1) / 8.0
+        dN = np.empty((8, 3))
+        dN[:, 0] = HEX_XI[:, 0] * t[:, 1] * t[:, 2] / 8.0
+        dN[:, 1] = HEX_XI[:, 1] * t[:, 0] * t[:, 2] / 8.0
+        dN[:, 2] = HEX_XI[:, 2] * t[:, 0] * t[:, 1] / 8.0
+        r = N @ corners - p
+        step = np.linalg.solve(corners.T @ dN, r)
+        xi -= step
+        if np.max(np.abs(step)) < 1e-13:
+            break
+    return xi
+
+
+def point_stress_weights(model_or_mesh, point, part: str = "ca_mortar") -> tuple[np.ndarray, np.ndarray]:
+    """Weights w_e over elements e of ``part`` such that Σ w_e σ_e is the recovered value at
+    ``point`` [m] of a one-point element field σ (e.g. a stress component).
+
+    The recovery: each node a of the element containing the point gets the volume-weighted mean
+    of the values of the ``part`` elements around it, σ̄_a = Σ V_e σ_e / Σ V_e (only elements of
+    ``part``: at a material interface the other material's stress is not averaged in); the point
+    value is Σ_a N_a(ξ) σ̄_a with the trilinear shape functions N_a at the point's parametric
+    coordinates. A linear field is reproduced at interior nodes of a uniform grid; the weights
+    sum to 1.
+
+    Returns:
+        (elements, weights): sorted element indices [n] and their weights [n] [-].
+
+    Raises:
+        ValueError: if no element of ``part`` contains the point.
+    """
+    mesh = _mesh(model_or_mesh)
+    hexes = mesh.hex_set(part)
+    e0 = containing_element(mesh, point, hexes)
+    if e0 < 0:
+        raise ValueError(f"point {np.asarray(point).tolist()} m lies in no {part} element")
+    X = mesh.nodes[mesh.hexes[e0]]
+    xi = natural_coordinates(X, point)
+    N = np.prod(1.0 + HEX_XI * xi, axis=1) / 8.0
+    weights: dict[int, float] = {}
+    for a, n_a in zip(mesh.hexes[e0], N):
+        around = hexes[np.any(mesh.hexes[hexes] == a, axis=1)]
+        vol = hex_geometry(mesh.nodes, mesh.hexes[around]).volume
+        for e, v in zip(around, vol):
+            weights[int(e)] = weights.get(int(e), 0.0) + n_a * v / vol.sum()
+    # a point on a face or a node line has shape values of 0 at the far nodes (rounding: ~1e-15);
+    # those elements do not contribute
+    ids = np.array([e for e in sorted(weights) if weights[e] > WEIGHT_FLOOR], dtype=np.int64)
+    w = np.array([weights[int(e)] for e in ids])
+    return ids, w / w.sum()
 
 
 def probe_point(model_or_mesh, point, part: str | None = None) -> Probe:
@@ -167,7 +247,9 @@ def paper_probe(model_or_mesh, info, slab: int = 11, fastener: int = 4, rail: in
     x, y = float(info.fastener_x[k]), rl.y
     x_centre = 0.5 * (g.slab_x0[slab - 1] + g.slab_x1[slab - 1])
     ca_top = _node_on(mesh, "ca_mortar", x, y, g.z_ca_top)
-    el, around = _ca_elements_at(mesh, ca_top, x_centre, (x, y, 0.5 * (g.z_base_top + g.z_ca_top)))
+    mid = np.array([x, y, 0.5 * (g.z_base_top + g.z_ca_top)])
+    el, around = _ca_elements_at(mesh, ca_top, x_centre, mid)
+    point_el, point_w = point_stress_weights(mesh, mid, "ca_mortar")
     return PaperProbe(
         slab=slab, fastener=fastener, x=x, y=y,
         rail_top_node=_node_on(mesh, "rail", x, y, g.z_rail_top),
@@ -175,7 +257,8 @@ def paper_probe(model_or_mesh, info, slab: int = 11, fastener: int = 4, rail: in
         slab_top_node=_node_on(mesh, "slab", x, y, g.z_slab_top),
         ca_top_node=ca_top, ca_bottom_node=_node_on(mesh, "ca_mortar", x, y, g.z_base_top),
         base_top_node=_node_on(mesh, "base", x, y, g.z_base_top),
-        ca_element=el, ca_elements=around, fastener_index=k,
+        ca_element=el, ca_elements=around, ca_point=mid, ca_point_elements=point_el,
+        ca_point_weights=point_w, fastener_index=k,
         fastener_connectors=info.fastener_connectors[k], vertical_connectors=info.fastener_connectors[k, :, 2],
         fastener_springs=info.fastener_springs[k], vertical_springs=info.fastener_springs[k, 2:3],
     )
@@ -210,12 +293,17 @@ def ca_mortar_profile(model_or_mesh, info, slab: int = 11, y: float | None = Non
     has_centre = bool(np.min(np.abs(line_x - xc)) < 1e-6)  # no node line there when the preset has
     px = np.concatenate([[xc] if has_centre else [], xs, [x_end]])  # an odd number of cells per fastener
     labels = (["centre"] if has_centre else []) + labels + ["end"]
-    tops, bottoms, elems = [], [], []
+    tops, bottoms, elems, point_el, point_w = [], [], [], [], []
     zmid = 0.5 * (g.z_base_top + g.z_ca_top)
     for x in px:
         t = _node_on(mesh, "ca_mortar", x, y, g.z_ca_top)
         tops.append(t)
         bottoms.append(_node_on(mesh, "ca_mortar", x, y, g.z_base_top))
         elems.append(_ca_elements_at(mesh, t, xc, (x, y, zmid))[0])
+        # the slab end's point lies on the CA mortar's end face: the element behind it holds it
+        pe, pw = point_stress_weights(mesh, (x, y, zmid), "ca_mortar")
+        point_el.append(pe)
+        point_w.append(pw)
     return CAProfile(slab=slab, y=y, x=px, distance_from_centre=np.abs(px - xc), top_nodes=np.array(tops),
-                     bottom_nodes=np.array(bottoms), elements=np.array(elems), labels=labels)
+                     bottom_nodes=np.array(bottoms), elements=np.array(elems), point_elements=point_el,
+                     point_weights=point_w, labels=labels)

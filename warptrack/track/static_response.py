@@ -23,7 +23,7 @@ import numpy as np
 #: outputs of :func:`static_wheel_response`, per load case
 RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_displacement_mm",
                  "slab_bottom_displacement_mm", "base_displacement_mm", "ca_mortar_stress_kPa",
-                 "fastener_force_kN", "fastener_total_force_kN")
+                 "ca_mortar_element_stress_kPa", "fastener_force_kN", "fastener_total_force_kN")
 
 
 def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | None = None,
@@ -48,8 +48,9 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
         keys of :data:`RESPONSE_KEYS` (downward displacement and compressive stress positive):
         rail foot, rail-top node, slab top (at the fastener's centre), slab bottom and
-        base top displacement [mm] on the probe's vertical line, the CA mortar probe element's
-        vertical stress [kPa], the probe fastener's vertical force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
+        base top displacement [mm] on the probe's vertical line, the CA mortar's vertical stress at
+        the probe's mid-depth point (recovered, :func:`~warptrack.track.probes.point_stress_weights`)
+        and in the probe element (its centroid value) [kPa], the probe fastener's vertical force and the sum over all fasteners [kN] (equal to the applied load: the rail's ends are
         held along x only, so the fasteners carry all of it).
     """
     from ..coupling import RailTopLine, scatter_line_load
@@ -98,7 +99,16 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
     fac = prony_factor(model, prony_dt)[mat]
     bulk = (m.lame_lambda + 2.0 * m.shear_modulus / 3.0) * fac[0]
     mu = m.shear_modulus * fac[1]
-    grads = model.geometry.b[e]  # mean shape-function gradients [1/m], [8, 3]
+    if np.any(mesh.hex_material[probe.ca_point_elements] != mat):
+        raise ValueError("static_wheel_response: the CA mortar probe's elements are not all of one material")
+
+    def szz(u, elements) -> np.ndarray:
+        """One-point σ_zz of CA mortar ``elements`` [Pa] (all of one material, the CA mortar's)."""
+        grad = np.einsum("eai,eaj->eij", u[mesh.hexes[elements]], model.geometry.b[elements])  # du_i/dx_j
+        eps = 0.5 * (grad + np.swapaxes(grad, 1, 2))
+        tr = np.trace(eps, axis1=1, axis2=2)
+        return bulk * tr + 2.0 * mu * (eps[:, 2, 2] - tr / 3.0)
+
     con = model.host["connectors"]
     springs = model.host["springs"]
     G = spring_matrix(springs, N)
@@ -118,17 +128,15 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
            "build_s": t1 - t0, "solve_s": t2 - t1, "wheel_load_N": wheel_load, "cases": {}}
     for j, name in enumerate(load_cases):
         u = U[:, :, j]
-        grad = u[mesh.hexes[e]].T @ grads  # du_i/dx_j [-]
-        eps = 0.5 * (grad + grad.T)
-        tr = float(np.trace(eps))
-        szz = bulk * tr + 2.0 * mu * (eps[2, 2] - tr / 3.0)  # one-point stress [Pa]
+        point_szz = float(probe.ca_point_weights @ szz(u, probe.ca_point_elements))
         out["cases"][name] = {
             "rail_displacement_mm": float(-1e3 * u[probe.rail_foot_node, 2]),
             "rail_head_displacement_mm": float(-1e3 * u[probe.rail_top_node, 2]),
             "slab_displacement_mm": float(-1e3 * u[probe.slab_top_node, 2]),
             "slab_bottom_displacement_mm": float(-1e3 * u[probe.ca_top_node, 2]),
             "base_displacement_mm": float(-1e3 * u[probe.base_top_node, 2]),
-            "ca_mortar_stress_kPa": -1e-3 * szz,
+            "ca_mortar_stress_kPa": -1e-3 * point_szz,
+            "ca_mortar_element_stress_kPa": -1e-3 * float(szz(u, [e])[0]),
             "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors, probe.vertical_springs)),
             "fastener_total_force_kN": 1e-3 * abs(spring_force(u, vertical, vertical_springs)),
         }
