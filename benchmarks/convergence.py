@@ -20,6 +20,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 from harness import git_commit  # noqa: E402
 
 QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN")
+#: reported beside them when every run has them: the CA mortar probe element's own (centroid)
+#: value, the definition of ca_mortar_stress_kPa before it became the value at a fixed point
+EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 
 
 #: keys that do not change the physics of a run (besides the preset being compared)
@@ -48,7 +51,8 @@ def convergence(runs: list[tuple[str, Path]]) -> dict:
             raise SystemExit(f"run '{label}' is not the same case as '{runs[0][0]}' (apart from the preset)")
     summaries = [json.loads((p / "summary.json").read_text()) for _, p in runs]
     table = {}
-    for q in QUANTITIES:
+    extra = [q for q in EXTRA_QUANTITIES if all(s.get(q) is not None for s in summaries)]
+    for q in (*QUANTITIES, *extra):
         values = [float(s[q]) for s in summaries]
         changes = [b - a for a, b in zip(values, values[1:])]
         table[q] = {

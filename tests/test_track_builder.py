@@ -16,7 +16,7 @@ from warptrack.track.materials import TABLE7, ca_mortar_material, track_material
 from warptrack.track.mesh import (PRESETS, MeshCheck, MeshPreset, build_track_mesh, polygon_area_deficit,
                                   probe_zone, quad_areas, track_x_lines)
 from warptrack.track.model import PART_NAMES, TrackOptions, build_track_builder, build_track_model, track_hex_count
-from warptrack.track.probes import ca_mortar_profile, paper_probe, point_stress_weights, probe_point
+from warptrack.track.probes import ca_mortar_profile, nodal_fit_weights, paper_probe, point_stress_weights, probe_point
 
 #: Volumes are sums of exact hexahedron volumes of flat-faced elements: only rounding remains.
 ROUNDING_RTOL = 1e-9
@@ -393,6 +393,28 @@ def test_point_stress_weights(half):
     assert abs(mesh.nodes[mesh.hexes[pp.ca_element]].mean(axis=0)[0] - pp.x) > 0.1
     with pytest.raises(ValueError, match="lies in no ca_mortar element"):
         point_stress_weights(mesh, (pp.x, pp.y, 5.0), "ca_mortar")
+    # the 7th fastener ends the probe zone: half-length cells on one side, full on the other;
+    # the patch fit still reproduces the linear field there (a volume-weighted mean would lean
+    # to the long cell: 3 + 2 x − 5 z off by 2 · (0.629 − 0.3145) / 6 = 0.105)
+    prof = ca_mortar_profile(mesh, info)
+    k = prof.labels.index("fastener 7")
+    pe, pw = prof.point_elements[k], prof.point_weights[k]
+    c = mesh.nodes[mesh.hexes[pe]].mean(axis=1)
+    point = (prof.x[k], prof.y, pp.ca_point[2])
+    assert math.isclose(pw @ (3.0 + 2.0 * c[:, 0] - 5.0 * c[:, 2]), 3.0 + 2.0 * point[0] - 5.0 * point[2], rel_tol=1e-12)
+
+
+def test_nodal_fit_weights():
+    """The linear patch fit at a node: between cells of 1 and 3 units the centroids sit 0.5 and
+    1.5 from the node, so a linear field's node value needs weights 3/4 and 1/4 (a
+    volume-weighted mean would give 1/4 and 3/4); a direction the centroids do not spread along
+    is left out (no extrapolation). Rounding only."""
+    w = nodal_fit_weights(np.array([[-0.5, 0.0, 0.0], [1.5, 0.0, 0.0]]), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(w, [0.75, 0.25], rtol=1e-12)
+    c = np.array([[-0.5, -1, 0.2], [1.5, -1, 0.2], [-0.5, 2, 0.2], [1.5, 2, 0.2]], dtype=float)
+    w = nodal_fit_weights(c, (0.0, 0.0, 0.0))  # one layer in z: constant along z
+    field = 1.0 + 4.0 * c[:, 0] - 2.0 * c[:, 1]
+    assert math.isclose(w @ field, 1.0, abs_tol=1e-12) and math.isclose(w.sum(), 1.0, rel_tol=1e-12)
 
 
 def test_probe_zone_lines():

@@ -8,9 +8,9 @@
 * :func:`probe_point`: any point: the nearest node (of a part, optionally) and the element that
   contains it.
 * :func:`point_stress_weights`: an element field (a stress component) at a fixed point of a
-  part, as weights over that part's elements: the volume-weighted nodal average of the one-point
-  values (what ABAQUS's averaged nodal output does), interpolated with the containing element's
-  trilinear shape functions.
+  part, as weights over that part's elements: nodal values recovered from the one-point values
+  around each node (a linear least-squares patch fit), interpolated with the containing
+  element's trilinear shape functions.
 
 Why a point value besides the element value: a one-point element reports its stress at its
 centroid, and the centroid of the element "at" a probe moves as the mesh is refined (the CA mortar
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mesh import HEX_FACES, HEX_XI, Mesh, face_area_vectors, hex_geometry
+from ..mesh import HEX_FACES, HEX_XI, Mesh, face_area_vectors
 
 #: A point is inside a hexahedron if it is at most this far outside each face plane [m].
 INSIDE_TOL = 1e-9
@@ -164,16 +164,35 @@ def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.
     return xi
 
 
+def nodal_fit_weights(centroids: np.ndarray, node) -> np.ndarray:
+    """Weights w_e over the elements around a node (their centroids [m], shape [n, 3]) such that
+    Σ w_e σ_e is the value at ``node`` [m] of the least-squares linear fit σ ≈ a + b·(x − node)
+    through the centroid values (the linear patch fit of superconvergent patch recovery).
+
+    Directions along which the centroids do not spread (one layer of elements at a material
+    interface, a row at the model's edge) are left out of the fit: the value is constant along
+    them, so nothing is extrapolated. Linear fields are reproduced along the other directions on
+    any cell sizes; the weights sum to 1.
+    """
+    d = np.asarray(centroids, dtype=np.float64) - np.asarray(node, dtype=np.float64)
+    spread = np.ptp(d, axis=0)
+    active = spread > 1e-9 * max(float(spread.max()), 1e-30)
+    A = np.column_stack([np.ones(len(d)), d[:, active]])
+    return np.linalg.pinv(A)[0]
+
+
 def point_stress_weights(model_or_mesh, point, part: str = "ca_mortar") -> tuple[np.ndarray, np.ndarray]:
     """Weights w_e over elements e of ``part`` such that Σ w_e σ_e is the recovered value at
     ``point`` [m] of a one-point element field σ (e.g. a stress component).
 
-    The recovery: each node a of the element containing the point gets the volume-weighted mean
-    of the values of the ``part`` elements around it, σ̄_a = Σ V_e σ_e / Σ V_e (only elements of
-    ``part``: at a material interface the other material's stress is not averaged in); the point
-    value is Σ_a N_a(ξ) σ̄_a with the trilinear shape functions N_a at the point's parametric
-    coordinates. A linear field is reproduced at interior nodes of a uniform grid; the weights
-    sum to 1.
+    The recovery: each node a of the element containing the point gets the value at a of the
+    linear least-squares fit through the one-point values of the ``part`` elements around it
+    (:func:`nodal_fit_weights`; only elements of ``part``: at a material interface the other
+    material's stress is not fitted in); the point value is Σ_a N_a(ξ) σ̄_a with the trilinear
+    shape functions N_a at the point's parametric coordinates. A linear field is reproduced on
+    any cell sizes (along the directions the patches span); the weights sum to 1. A plain or
+    volume-weighted mean of the elements around a node would not be: between a short and a long
+    cell it leans to the long cell's centroid, the farther one.
 
     Returns:
         (elements, weights): sorted element indices [n] and their weights [n] [-].
@@ -192,12 +211,12 @@ def point_stress_weights(model_or_mesh, point, part: str = "ca_mortar") -> tuple
     weights: dict[int, float] = {}
     for a, n_a in zip(mesh.hexes[e0], N):
         around = hexes[np.any(mesh.hexes[hexes] == a, axis=1)]
-        vol = hex_geometry(mesh.nodes, mesh.hexes[around]).volume
-        for e, v in zip(around, vol):
-            weights[int(e)] = weights.get(int(e), 0.0) + n_a * v / vol.sum()
-    # a point on a face or a node line has shape values of 0 at the far nodes (rounding: ~1e-15);
-    # those elements do not contribute
-    ids = np.array([e for e in sorted(weights) if weights[e] > WEIGHT_FLOOR], dtype=np.int64)
+        fit = nodal_fit_weights(mesh.nodes[mesh.hexes[around]].mean(axis=1), mesh.nodes[a])
+        for e, w in zip(around, fit):
+            weights[int(e)] = weights.get(int(e), 0.0) + n_a * w
+    # a point on a face or a node line has shape values of 0 at the far nodes (rounding: ~1e-15),
+    # and a symmetric patch fits some elements with weight 0: those elements do not contribute
+    ids = np.array([e for e in sorted(weights) if abs(weights[e]) > WEIGHT_FLOOR], dtype=np.int64)
     w = np.array([weights[int(e)] for e in ids])
     return ids, w / w.sum()
 
