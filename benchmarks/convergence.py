@@ -83,6 +83,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("runs", nargs="+", help="LABEL=RUN_DIR, coarsest first")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--note", default="", help="where and with which code the runs were made")
     args = p.parse_args(argv)
     runs = []
     for item in args.runs:
@@ -91,6 +92,8 @@ def main(argv=None):
             raise SystemExit(f"{item!r}: expected LABEL=RUN_DIR")
         runs.append((label, Path(path)))
     rec = convergence(runs)
+    if args.note:
+        rec["note"] = args.note
     args.out.write_text(json.dumps(rec, indent=2))
     print(markdown(rec))
 
