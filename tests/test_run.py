@@ -82,8 +82,8 @@ one amplification of the rounding): one repeat can reproduce a single column alm
 chance. On an H100 (9a62a1e) a repeat differed in wheel_force_0 by 2.4e-7 of its peak, and the
 three-stream run by 1.5e-5, the size the recorded repeat shows for that column (1.3e-5)."""
 STREAMS_FLOOR = 1e-6
-#: float32 unit roundoff [-]
-FLOAT32_EPS = 2.0**-24
+#: float64 rounding of a sum of a few terms, relative [-] (a few units of 2^-53)
+FLOAT64_SUM_RTOL = 1e-15
 """... plus this floor relative to the column's largest magnitude [-] (about 10 float32 ulps),
 for columns that two one-stream runs happen to reproduce bit for bit."""
 
@@ -237,12 +237,16 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     second = run_loop(solver, Control(), c, d, dt, 400, rec3, 10, tmp_path, 0.0, start_step=step, progress=False)
     np.testing.assert_array_equal(second["state"].node_u.numpy(), u_straight)
     np.testing.assert_array_equal(rec3.to_numpy(), rec.to_numpy())
+    # a history with other columns (a run with other probes) is refused, not misread
+    with pytest.raises(ValueError, match="checkpoint history has 4 columns, this run records 3"):
+        rec3.restore(np.zeros((5, 4)))
 
 
 def test_weighted_stress_probe_records_the_weighted_sum(device):
-    """A stress probe over several elements records Σ w_e σ_e (float64 sum of float32 stresses:
-    the float32 rounding of the stresses, 2^-24 relative, bounds the difference), a one-element
-    probe that element's value exactly, and bad weights are refused naming the probe."""
+    """A stress probe over several elements records Σ w_e σ_e, a one-element probe that element's
+    value exactly, and bad weights are refused naming the probe. The kernel sums the float32
+    stresses, converted exactly, in float64: only float64 rounding of a 3-term sum remains
+    (FLOAT64_SUM_RTOL)."""
     model, _ = _small_model(device)
     state = model.state(record_stress=True)
     rng = np.random.default_rng(3)
@@ -257,7 +261,7 @@ def test_weighted_stress_probe_records_the_weighted_sum(device):
     row = rec.to_numpy()[0]
     col = {c: i for i, c in enumerate(rec.columns)}
     expect = float(np.dot(w, stress[ids, 2].astype(np.float64)))
-    assert math.isclose(row[col["s:mix"]], expect, rel_tol=FLOAT32_EPS, abs_tol=FLOAT32_EPS * 1e4)
+    assert math.isclose(row[col["s:mix"]], expect, rel_tol=FLOAT64_SUM_RTOL)
     assert row[col["s:one"]] == float(stress[4, 1])
     with pytest.raises(ValueError, match="stress probe 'bad': 2 elements and 1 weights"):
         probes.add_stress_sum("bad", [1, 2], [1.0])

@@ -144,6 +144,13 @@ class Recorder:
         return self.history.numpy()[: min(n, self.history.shape[0])]
 
     def restore(self, rows: np.ndarray) -> None:
+        """Put the rows of a checkpoint back; refused when they have other columns (a checkpoint
+        of a run whose probes differ, e.g. written before the probe columns changed)."""
+        rows = np.asarray(rows)
+        if rows.ndim != 2 or (len(rows) and rows.shape[1] != len(self.columns)):
+            raise ValueError(f"checkpoint history has {rows.shape[-1] if rows.ndim == 2 else '?'} columns, this "
+                             f"run records {len(self.columns)} ({', '.join(self.columns[:3])}, ...): it was written "
+                             "by a run with other probes; rerun without --resume")
         h = np.zeros(self.history.shape)
         h[: len(rows)] = rows
         self.history.assign(h)
