@@ -75,10 +75,12 @@ class MeshPreset:
         probe_slabs: the middle slabs (an odd count, centred on the probe slab; 0: none) whose
             track bed is refined along x between their second and second-last fastener [-].
         probe_refinement: factor on ``track_cells_per_fastener`` there [-]. Why: the CA mortar's
-            vertical stress peaks under each fastener, over about half the fastener spacing
-            (seen on the fine mesh, README "Mesh convergence"); a cell of half a spacing or more
-            averages that peak away, so the paper's probe needs cells of a quarter spacing or
-            less there, which the rest of the 106 m does not.
+            vertical stress has a local maximum under each fastener (on the fine mesh its envelope
+            dips by roughly 10–15 % between two fasteners), and a cell of one fastener
+            spacing (coarse) or half of one (paper) averages part of that peak away. Refining
+            only the probe slab costs +3 % elements and lifts the paper preset's CA stress at
+            the probe by +3.5 % (static study, README "Mesh convergence"), at no cost to the
+            time step (set by the rail's cells).
     """
 
     name: str = "custom"
@@ -141,7 +143,7 @@ PRESETS = {
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
         probe_slabs=1, probe_refinement=2,
     ),
-    # About the paper's 100,440 C3D8R elements for the full-width model (108,800).
+    # About the paper's 100,440 C3D8R elements for the full-width model (110,880).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.25, base_dy=0.3, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=2,
@@ -259,8 +261,9 @@ def track_x_lines(geom: TrackGeometry, preset: MeshPreset) -> np.ndarray:
     xs = [keys[0]]
     for a, b in zip(keys[:-1], keys[1:]):
         inside = zone is not None and zone[0] - 1e-9 <= a and b <= zone[1] + 1e-9
-        xs += _fill(a, b, h / preset.probe_refinement if inside else h)  # a gap (x1 -> next x0) is
-    return np.array(xs)  # one cell when shorter than h
+        # a gap (x1 -> next x0) is one cell when shorter than h
+        xs += _fill(a, b, h / preset.probe_refinement if inside else h)
+    return np.array(xs)
 
 
 def track_y_lines(geom: TrackGeometry, preset: MeshPreset, spread: float) -> tuple[np.ndarray, float]:

@@ -160,8 +160,9 @@ def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.
         step = np.linalg.solve(corners.T @ dN, r)
         xi -= step
         if np.max(np.abs(step)) < 1e-13:
-            break
-    return xi
+            return xi
+    raise ValueError(f"natural_coordinates: Newton did not converge for point {p.tolist()} m "
+                     f"(last step {np.max(np.abs(step)):.3g}); is the element inverted?")
 
 
 def nodal_fit_weights(centroids: np.ndarray, node) -> np.ndarray:
