@@ -82,10 +82,10 @@ one amplification of the rounding): one repeat can reproduce a single column alm
 chance. On an H100 (9a62a1e) a repeat differed in wheel_force_0 by 2.4e-7 of its peak, and the
 three-stream run by 1.5e-5, the size the recorded repeat shows for that column (1.3e-5)."""
 STREAMS_FLOOR = 1e-6
-#: float64 rounding of a sum of a few terms, relative [-] (a few units of 2^-53)
-FLOAT64_SUM_RTOL = 1e-15
 """... plus this floor relative to the column's largest magnitude [-] (about 10 float32 ulps),
 for columns that two one-stream runs happen to reproduce bit for bit."""
+#: float64 rounding of a sum of a few terms, relative [-] (a few units of 2^-53)
+FLOAT64_SUM_RTOL = 1e-15
 
 
 def _noise_kind(column: str) -> str:

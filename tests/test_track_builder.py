@@ -370,13 +370,13 @@ def test_ca_mortar_profile(half):
 
 
 def test_point_stress_weights(half):
-    """The recovered point value (volume-weighted nodal means, trilinear interpolation) at the
+    """The recovered point value (linear patch fits at the nodes, trilinear interpolation) at the
     paper's probe point, the CA mortar's mid-depth under the 4th fastener.
 
     Closed forms: the weights sum to 1, so a constant field is exact. A field linear in x and z is
-    reproduced exactly there: the cells around the fastener are equal along x (inside the probe
-    zone), and through the layer's thickness the nodal means of the top and the bottom nodes
-    both sit at the cells' mid-depth, whose mean the point takes. Rounding only (float64).
+    reproduced exactly there: along x the nodal fits are exact, and through the layer's thickness
+    (one cell on coarse) the fits at the top and the bottom node are constant along z and take
+    the cells' mid-depth value, which is the point's. Rounding only (float64).
     """
     b, info = half
     mesh = b.mesh
@@ -395,7 +395,8 @@ def test_point_stress_weights(half):
         point_stress_weights(mesh, (pp.x, pp.y, 5.0), "ca_mortar")
     # the 7th fastener ends the probe zone: half-length cells on one side, full on the other;
     # the patch fit still reproduces the linear field there (a volume-weighted mean would lean
-    # to the long cell: 3 + 2 x − 5 z off by 2 · (0.629 − 0.3145) / 6 = 0.105)
+    # to the long cell: its centroids' mean lies (0.629 − 0.3145) / 2 m off the node, so
+    # 3 + 2 x − 5 z would be off by 0.3145)
     prof = ca_mortar_profile(mesh, info)
     k = prof.labels.index("fastener 7")
     pe, pw = prof.point_elements[k], prof.point_weights[k]
