@@ -24,6 +24,9 @@ ROUNDING_RTOL = 1e-9
 COORD_TOL = 1e-9
 #: Relative rounding of a float64 sum of ~100 terms (a coupling row applied to a field).
 ROW_ROUNDING = 1e-14
+#: Relative rounding of a point value from least-squares patch fits (float64 pseudo-inverses of
+#: small centroid matrices whose coordinates are ~50 m against cell offsets of ~0.1 m) [-].
+FIT_ROUNDING = 1e-12
 #: Quadtree resolution of a footprint on mapped (non-rectangular) faces: its last cells are
 #: 2^−7 of a face (~0.3 m) and decided by their midpoint, so the load's centroid is within ~1 mm.
 FOOTPRINT_QUADRATURE_TOL = 1e-3
@@ -388,7 +391,7 @@ def test_point_stress_weights(half):
     c = mesh.nodes[mesh.hexes[pp.ca_point_elements]].mean(axis=1)
     field = 3.0 + 2.0 * c[:, 0] - 5.0 * c[:, 2]
     exact = 3.0 + 2.0 * pp.ca_point[0] - 5.0 * pp.ca_point[2]
-    assert math.isclose(pp.ca_point_weights @ field, exact, rel_tol=1e-12)
+    assert math.isclose(pp.ca_point_weights @ field, exact, rel_tol=FIT_ROUNDING)
     # the element value is not the point value: its centroid lies half a cell from the fastener
     assert abs(mesh.nodes[mesh.hexes[pp.ca_element]].mean(axis=0)[0] - pp.x) > 0.1
     with pytest.raises(ValueError, match="lies in no ca_mortar element"):
@@ -402,7 +405,7 @@ def test_point_stress_weights(half):
     pe, pw = prof.point_elements[k], prof.point_weights[k]
     c = mesh.nodes[mesh.hexes[pe]].mean(axis=1)
     point = (prof.x[k], prof.y, pp.ca_point[2])
-    assert math.isclose(pw @ (3.0 + 2.0 * c[:, 0] - 5.0 * c[:, 2]), 3.0 + 2.0 * point[0] - 5.0 * point[2], rel_tol=1e-12)
+    assert math.isclose(pw @ (3.0 + 2.0 * c[:, 0] - 5.0 * c[:, 2]), 3.0 + 2.0 * point[0] - 5.0 * point[2], rel_tol=FIT_ROUNDING)
 
 
 def test_nodal_fit_weights():
@@ -411,11 +414,11 @@ def test_nodal_fit_weights():
     volume-weighted mean would give 1/4 and 3/4); a direction the centroids do not spread along
     is left out (no extrapolation). Rounding only."""
     w = nodal_fit_weights(np.array([[-0.5, 0.0, 0.0], [1.5, 0.0, 0.0]]), (0.0, 0.0, 0.0))
-    np.testing.assert_allclose(w, [0.75, 0.25], rtol=1e-12)
+    np.testing.assert_allclose(w, [0.75, 0.25], rtol=FIT_ROUNDING)
     c = np.array([[-0.5, -1, 0.2], [1.5, -1, 0.2], [-0.5, 2, 0.2], [1.5, 2, 0.2]], dtype=float)
     w = nodal_fit_weights(c, (0.0, 0.0, 0.0))  # one layer in z: constant along z
     field = 1.0 + 4.0 * c[:, 0] - 2.0 * c[:, 1]
-    assert math.isclose(w @ field, 1.0, abs_tol=1e-12) and math.isclose(w.sum(), 1.0, rel_tol=1e-12)
+    assert math.isclose(w @ field, 1.0, abs_tol=FIT_ROUNDING) and math.isclose(w.sum(), 1.0, rel_tol=FIT_ROUNDING)
 
 
 def test_probe_zone_lines():
@@ -429,8 +432,8 @@ def test_probe_zone_lines():
     dx = np.diff(xs)
     mid = 0.5 * (xs[1:] + xs[:-1])
     inside = (mid > zone[0]) & (mid < zone[1])
-    np.testing.assert_allclose(dx[inside], g.fastener_spacing / 2, rtol=1e-9)
-    between_fasteners = ~inside & np.isclose(dx, g.fastener_spacing, rtol=1e-9)
+    np.testing.assert_allclose(dx[inside], g.fastener_spacing / 2, rtol=ROUNDING_RTOL)
+    between_fasteners = ~inside & np.isclose(dx, g.fastener_spacing, rtol=ROUNDING_RTOL)
     assert inside.sum() == 2 * 5 and between_fasteners.sum() == 20 * 7 + 2  # 5 bays refined; the rest one cell
     assert probe_zone(g, MeshPreset(probe_slabs=0)) is None
     assert probe_zone(g, MeshPreset(probe_slabs=3, probe_refinement=1)) is None
