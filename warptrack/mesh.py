@@ -50,6 +50,17 @@ HEX_HOURGLASS_BASE = np.stack(
 _GAUSS = np.array([-1.0, 1.0]) / np.sqrt(3.0)
 
 
+def hex_shape_functions(xi: float, eta: float, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Trilinear shape functions N_a [8] and their derivatives ∂N_a/∂(ξ, η, ζ) [8, 3] at the
+    parametric point (ξ, η, ζ) of the C3D8 element (node order :data:`HEX_XI`)."""
+    dN = np.empty((8, 3))
+    dN[:, 0] = HEX_XI[:, 0] * (1 + HEX_XI[:, 1] * eta) * (1 + HEX_XI[:, 2] * zeta) / 8
+    dN[:, 1] = HEX_XI[:, 1] * (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 2] * zeta) / 8
+    dN[:, 2] = HEX_XI[:, 2] * (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 1] * eta) / 8
+    N = (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 1] * eta) * (1 + HEX_XI[:, 2] * zeta) / 8
+    return N, dN
+
+
 class MeshError(ValueError):
     """A mesh that cannot be simulated (inverted element, unknown set, bad block)."""
 
@@ -232,19 +243,13 @@ def hex_geometry(nodes: np.ndarray, hexes: np.ndarray) -> HexGeometry:
     for g1 in _GAUSS:
         for g2 in _GAUSS:
             for g3 in _GAUSS:
-                xi, eta, zeta = g1, g2, g3
-                # derivatives of the trilinear shape functions wrt (ξ, η, ζ): [8, 3]
-                dN = np.empty((8, 3))
-                dN[:, 0] = HEX_XI[:, 0] * (1 + HEX_XI[:, 1] * eta) * (1 + HEX_XI[:, 2] * zeta) / 8
-                dN[:, 1] = HEX_XI[:, 1] * (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 2] * zeta) / 8
-                dN[:, 2] = HEX_XI[:, 2] * (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 1] * eta) / 8
+                N, dN = hex_shape_functions(g1, g2, g3)
                 J = np.einsum("aj,mai->mij", dN, X)  # J[m, i, j] = ∂x_i/∂ξ_j
                 det = np.linalg.det(J)
                 min_det = np.minimum(min_det, det)
                 Jinv = np.linalg.inv(np.where(det[:, None, None] > 0, J, np.eye(3)))
                 dNdx = np.einsum("aj,mji->mai", dN, Jinv)  # ∂N_a/∂x_i
                 vol += det
-                N = (1 + HEX_XI[:, 0] * xi) * (1 + HEX_XI[:, 1] * eta) * (1 + HEX_XI[:, 2] * zeta) / 8
                 shares += N[None, :] * det[:, None]
                 bint += dNdx * det[:, None, None]
     bad = np.flatnonzero(min_det <= 0)

@@ -245,7 +245,7 @@ def assemble_stiffness(nodes, hexes, lam: float, mu: float, element: str = "enha
     import scipy.sparse as sp
 
     from .hourglass import enhanced_hourglass_matrix, hourglass_node_matrix
-    from .mesh import HEX_XI, hex_geometry
+    from .mesh import hex_geometry, hex_shape_functions
 
     M = len(hexes)
     C = np.zeros((6, 6))
@@ -277,10 +277,7 @@ def assemble_stiffness(nodes, hexes, lam: float, mu: float, element: str = "enha
         for x in g:
             for y in g:
                 for z in g:
-                    dN = np.empty((8, 3))
-                    dN[:, 0] = HEX_XI[:, 0] * (1 + HEX_XI[:, 1] * y) * (1 + HEX_XI[:, 2] * z) / 8
-                    dN[:, 1] = HEX_XI[:, 1] * (1 + HEX_XI[:, 0] * x) * (1 + HEX_XI[:, 2] * z) / 8
-                    dN[:, 2] = HEX_XI[:, 2] * (1 + HEX_XI[:, 0] * x) * (1 + HEX_XI[:, 1] * y) / 8
+                    _, dN = hex_shape_functions(x, y, z)
                     J = np.einsum("aj,mai->mij", dN, X)
                     B = bmat(np.einsum("aj,mji->mai", dN, np.linalg.inv(J)))
                     Ke += np.linalg.det(J)[:, None, None] * np.einsum("mpa,pq,mqb->mab", B, C, B)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..mesh import HEX_FACES, HEX_XI, Mesh, face_area_vectors
+from ..mesh import HEX_FACES, Mesh, face_area_vectors, hex_shape_functions
 
 #: A point is inside a hexahedron if it is at most this far outside each face plane [m].
 INSIDE_TOL = 1e-9
@@ -150,12 +150,7 @@ def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.
     p = np.asarray(point, dtype=np.float64)
     xi = np.zeros(3)
     for _ in range(iterations):
-        t = 1.0 + HEX_XI * xi  # [8, 3]
-        N = t.prod(axis=1) / 8.0
-        dN = np.empty((8, 3))
-        dN[:, 0] = HEX_XI[:, 0] * t[:, 1] * t[:, 2] / 8.0
-        dN[:, 1] = HEX_XI[:, 1] * t[:, 0] * t[:, 2] / 8.0
-        dN[:, 2] = HEX_XI[:, 2] * t[:, 0] * t[:, 1] / 8.0
+        N, dN = hex_shape_functions(*xi)
         r = N @ corners - p
         step = np.linalg.solve(corners.T @ dN, r)
         xi -= step
@@ -206,12 +201,10 @@ def point_stress_weights(model_or_mesh, point, part: str = "ca_mortar") -> tuple
     e0 = containing_element(mesh, point, hexes)
     if e0 < 0:
         raise ValueError(f"point {np.asarray(point).tolist()} m lies in no {part} element")
-    X = mesh.nodes[mesh.hexes[e0]]
-    xi = natural_coordinates(X, point)
-    N = np.prod(1.0 + HEX_XI * xi, axis=1) / 8.0
+    N, _ = hex_shape_functions(*natural_coordinates(mesh.nodes[mesh.hexes[e0]], point))
     weights: dict[int, float] = {}
     for a, n_a in zip(mesh.hexes[e0], N):
-        around = hexes[np.any(mesh.hexes[hexes] == a, axis=1)]
+        around = _elements_at_node(mesh, hexes, a)
         fit = nodal_fit_weights(mesh.nodes[mesh.hexes[around]].mean(axis=1), mesh.nodes[a])
         for e, w in zip(around, fit):
             weights[int(e)] = weights.get(int(e), 0.0) + n_a * w
@@ -239,9 +232,13 @@ def _node_on(mesh: Mesh, part: str, x: float, y: float, z: float, tol: float = 1
     return n
 
 
+def _elements_at_node(mesh: Mesh, hexes: np.ndarray, node: int) -> np.ndarray:
+    """The elements among ``hexes`` that have ``node`` as a corner."""
+    return hexes[np.any(mesh.hexes[hexes] == node, axis=1)]
+
+
 def _ca_elements_at(mesh: Mesh, top_node: int, x_centre: float, point) -> tuple[int, np.ndarray]:
-    ca = mesh.hex_set("ca_mortar")
-    around = ca[np.any(mesh.hexes[ca] == top_node, axis=1)]
+    around = _elements_at_node(mesh, mesh.hex_set("ca_mortar"), top_node)
     if around.size == 0:
         raise ValueError(f"node {top_node} touches no CA mortar element")
     c = mesh.nodes[mesh.hexes[around]].mean(axis=1)
