@@ -19,8 +19,8 @@
 #           (default "coarse:full paper:full")
 #   coarse_full  the coarse case full width (its CPU run: CA mortar acceleration 0.391 g)
 #   coarse_full_direct  the same with run.preload_method = direct (the CPU's exact preload)
-#   fine2   a uniform 2x refinement of the fine preset (every count doubled, every size halved;
-#           half model, ~2.7M hexahedra) with mesh.subgrade_grading = $GRADING: the fourth level of
+#   fine2   a uniform 2x refinement of the fine preset (every count doubled, every size halved:
+#           refine_preset(fine, every group 2); half model, ~3.0M hexahedra) with mesh.subgrade_grading = $GRADING: the fourth level of
 #           the convergence study (cap $FINE2_CAP s, default 520)
 #   paper_streams3  the paper's case with solver.streams = 3 (timing)
 #   paper_previous  the paper's case on the presets before 326ff1c (one cell through the CA mortar
@@ -69,8 +69,8 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     coarse_full_direct) run_case coarse_full_direct 120 --preset coarse --width full --set run.preload_method=direct ;;
     fine2) run_case fine2_half_graded ${FINE2_CAP:-520} --preset fine --width half --set mesh.subgrade_grading=${GRADING:-1.3} \
              --set mesh.rail_cells_per_fastener=24 --set mesh.rail_web_cells=8 --set mesh.track_cells_per_fastener=8 \
-             --set mesh.slab_dy_m=0.0625 --set mesh.base_dy_m=0.075 --set mesh.subgrade_dy_m=0.3125 \
-             --set mesh.patch_y_cells=8 --set mesh.boss_radial_cells=4 --set mesh.notch_radial_cells=4 \
+             --set mesh.lateral_division=8 --set mesh.subgrade_dy_m=0.3125 \
+             --set mesh.boss_radial_cells=8 --set mesh.notch_radial_cells=8 \
              --set mesh.slab_cells_z=8 --set mesh.ca_cells_z=8 --set mesh.base_cells_z=8 --set mesh.surface_cells_z=8 \
              --set mesh.bottom_cells_z=8 --set mesh.body_cells_z=8 ;;
     paper_half) run_case paper_half 70 --preset paper --width half ;;

@@ -10,7 +10,15 @@ distributions that carry a moment). Its force and energy:
 
     F_s = k_s d_s + c_s ḋ_s     [N or N·m],    E_s = ½ k_s d_s²     [J]
 
-and each entry's node receives −F_s g_e (the work-conjugate distribution). The force is written
+and each entry's node receives −F_s g_e (the work-conjugate distribution).
+
+Precision: d_s is formed as Σ_e g_e · (u_{n_e} − u_{n_0}) + S_s · u_{n_0}, relative to the
+spring's first node n_0, with each displacement's float32 remainder (State.node_u_lo) added and
+S_s = Σ_e g_e (``spring_coeff_sum``, summed in float64 on the host: 0 up to rounding for every
+spring between nodes, g itself for a spring to ground). The float32 difference of nearby values
+is exact, so a translation stretches no spring even though the coefficients are rounded to
+float32, and a stiff spring (the base–subgrade tie, ~1e12 N/m) does not turn the rounding of a
+millimetre settlement (~1e-11 m) into tens of newtons. The force is written
 per spring by :func:`eval_spring_force` and gathered per node, in a fixed order, by
 :func:`scatter_spring_force`, so the result does not depend on thread scheduling.
 
@@ -39,10 +47,12 @@ def eval_spring_force(
     spring_start: wp.array(dtype=wp.int32),
     spring_node: wp.array(dtype=wp.int32),
     spring_coeff: wp.array(dtype=wp.vec3),
+    spring_coeff_sum: wp.array(dtype=wp.vec3),
     spring_stiffness: wp.array(dtype=float),
     spring_damping: wp.array(dtype=float),
     # State in:
     node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
     spring_energy_in: wp.array(dtype=wp.vec2d),
     spring_rate_in: wp.array(dtype=float),
@@ -57,17 +67,27 @@ def eval_spring_force(
     """Force F_s [N or N·m] of one spring into ``spring_force_out``; ``spring_energy`` = (stored
     energy at u_n, accumulated dashpot dissipation) [J]. The dashpot force c ḋ_{n−1/2} works on
     Δd_n = (ḋ_{n−1/2} + ḋ_{n+1/2}) Δt / 2, so half is booked now and half at the next step from the
-    rate kept in ``spring_rate`` (as for the two-node connectors). Tiled: one block per spring,
-    its lane 0 writes."""
+    rate kept in ``spring_rate`` (as for the two-node connectors). ``node_u_lo``: the
+    displacement's float32 remainder, or empty (module docstring: d relative to the first node).
+    Tiled: one block per spring, its lane 0 writes."""
     s, lane = wp.tid()
+    with_lo = node_u_lo.shape[0] > 0
+    n0 = spring_node[spring_start[s]]
+    u_0 = node_u[n0]
+    lo_0 = wp.vec3(0.0)
+    if with_lo:
+        lo_0 = node_u_lo[n0]
     d = float(0.0)
     r = float(0.0)
     for e in range(spring_start[s] + lane, spring_start[s + 1], wp.block_dim()):
         g = spring_coeff[e]
         n = spring_node[e]
-        d += wp.dot(g, node_u[n])
+        du = node_u[n] - u_0
+        if with_lo:
+            du += node_u_lo[n] - lo_0
+        d += wp.dot(g, du)
         r += wp.dot(g, node_v[n])
-    d = wp.tile_sum(wp.tile(d))[0]
+    d = wp.tile_sum(wp.tile(d))[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0)
     r = wp.tile_sum(wp.tile(r))[0]
     if lane != 0:
         return

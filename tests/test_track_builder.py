@@ -97,8 +97,8 @@ def test_options_and_preset_validation():
 
 
 def test_graded_subgrade_lines():
-    """``subgrade_grading`` > 1: the lateral cells beyond the base start at ``base_dy`` at the base
-    edge and grow by the ratio until they reach ``subgrade_dy``, then stay at most that; the
+    """``subgrade_grading`` > 1: the lateral cells beyond the base start at the base strip's cell
+    (``base_dy`` / ``lateral_division``) at the base edge and grow by the ratio until they reach ``subgrade_dy``, then stay at most that; the
     lines still end at the subgrade's edge. Ratio 1 keeps the uniform cells (the presets)."""
     import dataclasses
 
@@ -112,7 +112,7 @@ def test_graded_subgrade_lines():
     assert graded[-1] == pytest.approx(g.subgrade_width / 2) and uniform[-1] == pytest.approx(g.subgrade_width / 2)
     np.testing.assert_array_equal(graded[graded <= edge + 1e-12], uniform[uniform <= edge + 1e-12])
     cells = np.diff(graded[graded >= edge - 1e-12])
-    assert cells[0] == pytest.approx(paper.base_dy)
+    assert cells[0] == pytest.approx(paper.base_dy / paper.lateral_division)
     growth = cells[1:-1] / cells[:-2]
     assert np.all(growth <= 1.3 + 1e-9) and np.all(cells <= paper.subgrade_dy + 1e-9)
     assert len(cells) > len(np.diff(uniform[uniform >= edge - 1e-12]))
@@ -206,7 +206,10 @@ def test_layers_tied(half):
 
     assert s["slab"] & s["ca_mortar"] == s["slab"] & at(g.z_ca_top) != set()
     assert s["ca_mortar"] & s["base"] == s["ca_mortar"] & at(g.z_base_top) != set()
-    assert s["base"] & s["subgrade_surface"] == s["base"] & at(0.0) != set()
+    # the base's bottom nodes: shared with the subgrade, or tied to its top faces (next test)
+    shared = s["base"] & s["subgrade_surface"]
+    assert shared and shared | set(info.tie_nodes.tolist()) == s["base"] & at(0.0)
+    assert not shared & set(info.tie_nodes.tolist())
     assert s["subgrade_surface"] & s["subgrade_bottom"] != set()
     assert s["subgrade_bottom"] & s["subgrade_body"] != set()
     assert s["lug_boss"] & s["base"] == s["lug_boss"] & at(g.z_base_top) != set()
@@ -214,6 +217,68 @@ def test_layers_tied(half):
     assert not s["lug_boss"] & (s["slab"] | s["ca_mortar"])
     others = set().union(*(s[n] for n in PART_NAMES if n != "rail"))
     assert not s["rail"] & others
+
+
+@pytest.mark.parametrize("which", ["half", "full"])
+def test_base_tied_to_subgrade(which, request):
+    """The presets give the subgrade its own grid (``subgrade_lateral_step``), and every base bottom
+    node that is not a subgrade node is tied to a subgrade top face by three penalty springs.
+
+    Identities of the bilinear tie (Σ N_i = 1 and Σ N_i x_i = x on a face): each spring's face
+    weights sum to 1 and place the tied node on its face, so a rigid translation and any linear
+    displacement field leave every tie unstretched (to rounding), and a node moved alone by δ
+    along an axis stretches that axis's spring by δ. The stiffness is ``tie_penalty`` E A / h
+    of the base cell above (A its plan tributary area: the tied nodes' areas add up to the base's
+    plan area less the shared nodes' areas). Axes fixed at the node (the ends, the symmetry
+    plane) have no spring."""
+    from warptrack.springs import spring_arrays, spring_matrix
+
+    b, info = request.getfixturevalue(which)
+    mesh, g = b.mesh, info.geometry
+    T = len(info.tie_nodes)
+    assert T > 0 and info.tie_springs.shape == (T, 3)
+    springs = spring_arrays(b._springs)
+    G = spring_matrix(springs, mesh.node_count)
+    ids = info.tie_springs[info.tie_springs >= 0]
+    x = mesh.nodes
+    for axis in range(3):
+        col = info.tie_springs[:, axis]
+        rows = col[col >= 0]
+        # unit coefficient at the tied node on this axis, face weights summing to 1
+        for r in rows[:: max(1, len(rows) // 50)]:
+            a, e = springs["start"][r], springs["start"][r + 1]
+            c = springs["coeff"][a:e, axis]
+            assert c[0] == 1.0 and np.isclose(c[1:].sum(), -1.0, rtol=0, atol=ROUNDING_RTOL)
+            assert np.all(springs["coeff"][a:e, [k for k in range(3) if k != axis]] == 0)
+    # a linear field (a rigid translation plus a general linear map) stretches no tie
+    rng = np.random.default_rng(1)
+    u = (x @ rng.normal(size=(3, 3)) * 1e-3 + rng.normal(size=3) * 1e-3).ravel()
+    d = G[ids] @ u
+    assert np.abs(d).max() <= ROUNDING_RTOL * np.abs(u).max()
+    # the node alone moved along z: its z spring stretches by δ
+    t = T // 2
+    one = np.zeros(3 * mesh.node_count)
+    one[3 * info.tie_nodes[t] + 2] = 1e-4
+    assert (G[info.tie_springs[t, 2]] @ one) == pytest.approx(1e-4, rel=ROUNDING_RTOL)
+    # the fixed axes: x at the two ends, y on the symmetry plane (half model)
+    p = x[info.tie_nodes]
+    at_end = (np.abs(p[:, 0]) < COORD_TOL) | (np.abs(p[:, 0] - g.length) < COORD_TOL)
+    assert np.all((info.tie_springs[:, 0] < 0) == at_end)
+    on_plane = (np.abs(p[:, 1]) < COORD_TOL) & info.options.half_model
+    assert np.all((info.tie_springs[:, 1] < 0) == on_plane) and np.all(info.tie_springs[:, 2] >= 0)
+    # the stiffness: tie_penalty E A / h, A a quarter of each base bottom face at the node
+    hexes = mesh.hexes[mesh.hex_set("base")]
+    bottom = hexes[np.all(np.abs(x[hexes[:, :4], 2]) < COORD_TOL, axis=1), :4]
+    q = x[bottom][:, :, :2]
+    face = 0.5 * np.abs(np.sum(q[:, :, 0] * np.roll(q[:, :, 1], -1, 1) - np.roll(q[:, :, 0], -1, 1) * q[:, :, 1], 1))
+    trib = np.zeros(mesh.node_count)
+    np.add.at(trib, bottom.ravel(), np.repeat(face / 4, 4))
+    width = g.base_width * (0.5 if info.options.half_model else 1.0)
+    assert trib.sum() == pytest.approx(width * g.length, rel=ROUNDING_RTOL)
+    E = _materials().base.youngs_modulus
+    h = g.base_thickness / info.preset.base_cells_z
+    np.testing.assert_allclose(springs["stiffness"][info.tie_springs[:, 2]],
+                               info.options.tie_penalty * E * trib[info.tie_nodes] / h, rtol=ROUNDING_RTOL)
 
 
 def test_soft_ring_ties_boss_and_slab():
@@ -230,7 +295,7 @@ def test_point_fasteners():
     g, mesh = info.geometry, b.mesh
     assert info.fastener_count == 168
     assert b.connector_count == info.fastener_count * 3 * 3  # 3 node pairs × 3 axes
-    assert b.spring_count == 0 and info.fastener_springs.shape == (168, 0)
+    assert b.spring_count == np.count_nonzero(info.tie_springs >= 0) and info.fastener_springs.shape == (168, 0)
     np.testing.assert_allclose(np.sort(info.fastener_x), g.fastener_x.ravel(), atol=COORD_TOL)
     rn, sn = mesh.nodes[info.fastener_rail_nodes], mesh.nodes[info.fastener_slab_nodes]
     np.testing.assert_allclose(rn[..., :2], sn[..., :2], atol=COORD_TOL)
@@ -262,7 +327,7 @@ def test_distributed_fasteners(which, rails, request):
     b, info = request.getfixturevalue(which)
     g, mesh = info.geometry, b.mesh
     assert info.fastener_count == 168 * rails
-    assert b.connector_count == 0 and b.spring_count == info.fastener_count * 6
+    assert b.connector_count == 0 and b.spring_count == info.fastener_count * 6 + np.count_nonzero(info.tie_springs >= 0)
     assert info.fastener_springs.shape == (info.fastener_count, 6)
     springs = b._springs  # host list of (nodes, coeffs, k, c)
     for f in list(range(0, info.fastener_count, 37)) + [7, 8, 3]:  # slab ends and middle
@@ -508,3 +573,30 @@ def test_default_ca_mortar_from_viscoelastic():
     series = visco.ca_mortar_prony(20.0)
     m = track_materials(20.0).ca_mortar
     assert m.youngs_modulus == series.youngs_modulus and m.prony_tau == tuple(series.tau)
+
+
+def test_presets_are_a_nested_family():
+    """coarse -> paper -> fine is a mesh-convergence family (issue 6): each preset is the one
+    before with every count doubled and every size halved (``refine_preset`` by 2 in every
+    group), and each preset's grid lines hold the previous one's: the track bed's x and y lines,
+    the subgrade's own x and y lines, and every layer's z levels, so that every cell of the
+    coarser mesh is split into cells of the finer one. The rail's cross-section boxes are the
+    one thing not refined (its x lines and web levels are)."""
+    import dataclasses
+
+    from warptrack.track.mesh import refine_preset
+
+    def contains(fine, coarse):
+        fine = np.asarray(fine)
+        return all(np.min(np.abs(fine - c)) < COORD_TOL for c in np.asarray(coarse))
+
+    groups = dict(rail=2, track_z=2, track_y=2, x=2, subgrade=2)
+    for a, b in (("coarse", "paper"), ("paper", "fine")):
+        assert dataclasses.replace(refine_preset(a, **groups), name=b) == PRESETS[b]
+        for half in (True, False):
+            ma, mb = build_track_mesh(TrackGeometry(), a, half=half), build_track_mesh(TrackGeometry(), b, half=half)
+            for attr in ("x_lines", "y_lines", "subgrade_x_lines", "subgrade_y_lines"):
+                la, lb = getattr(ma, attr), getattr(mb, attr)
+                assert contains(lb, la) and len(lb) > len(la), (a, b, attr)
+            for part, za in ma.z_levels.items():
+                assert contains(mb.z_levels[part], za), (a, b, part)

@@ -61,6 +61,11 @@ def expand_geometry(geo_c, hex_class):
                        length=geo_c.length[hex_class], shares=geo_c.shares[hex_class])
 
 
+#: A tie weight at or below this drops its face node: the tied node lies on the face's edge or
+#: corner (a bilinear weight there is 0 up to the rounding of the node's coordinates) [-].
+TIE_WEIGHT_FLOOR = 1e-12
+
+
 class ModelBuilder:
     """Assembles a :class:`~warptrack.model.Model` on the host, then uploads it."""
 
@@ -240,6 +245,26 @@ class ModelBuilder:
     def spring_count(self) -> int:
         return len(self._springs)
 
+    def add_tie(self, node, masters, weights, stiffness, axes=(0, 1, 2)) -> list[int]:
+        """Tie ``node`` to the point Σ w_i x_i of the face nodes ``masters`` by one penalty
+        spring per axis of ``axes`` (d = u_node − Σ w_i u_i along it, stiffness [N/m]; no
+        damping): a non-matching mesh's node held on a face (warptrack/springs.py). Weights
+        ≤ :data:`TIE_WEIGHT_FLOOR` (the node on an edge or a corner of the face) drop their
+        node. Returns the spring ids, one per axis."""
+        w = np.asarray(weights, dtype=np.float64)
+        m = self._nodes(masters)
+        if w.shape != m.shape or abs(w.sum() - 1.0) > 1e-9 or np.any(w < -TIE_WEIGHT_FLOOR):
+            raise ValueError(f"tie: {m.size} face nodes need as many weights >= 0 summing to 1 (got {w.tolist()})")
+        keep = w > TIE_WEIGHT_FLOOR
+        ids = np.concatenate([self._nodes(node)[:1], m[keep]])
+        out = []
+        for axis in axes:
+            coeff = np.zeros((len(ids), 3))
+            coeff[0, axis] = 1.0
+            coeff[1:, axis] = -w[keep]
+            out.append(self.add_spring(ids, coeff, stiffness=stiffness))
+        return out
+
     # absorbing boundary ----------------------------------------------------------------------
     def add_absorbing_plane(self, axis: int, value: float, spring_normal=0.0, spring_tangential=0.0,
                             tol: float = 1e-6) -> int:
@@ -408,6 +433,9 @@ class ModelBuilder:
         model.spring_start = arr(springs["start"].astype(np.int32), wp.int32)
         model.spring_node = arr(springs["node"].astype(np.int32), wp.int32)
         model.spring_coeff = arr(springs["coeff"], wp.vec3)
+        # Σ_e g_e per spring in float64 (kernels/springs.py: d relative to the first node)
+        model.spring_coeff_sum = arr(np.add.reduceat(springs["coeff"], springs["start"][:-1], axis=0)
+                                     if len(self._springs) else np.zeros((0, 3)), wp.vec3)
         model.spring_stiffness = arr(springs["stiffness"], float)
         model.spring_damping = arr(springs["damping"], float)
         # node-side incidence: each touched node gathers its entries in a fixed order

@@ -53,6 +53,7 @@ class Model:
     ``connector_stiffness`` [N/m], ``connector_damping`` [N·s/m].
     Multi-point springs (kernels/springs.py; ``spring_count`` S, E entries): ``spring_start``
     (S+1), ``spring_node``/``spring_coeff`` (E; node and vec3 coefficient of each entry),
+    ``spring_coeff_sum`` (S; Σ of each spring's coefficients, summed in float64),
     ``spring_stiffness`` [N/m or N·m/rad], ``spring_damping`` [N·s/m or N·m·s/rad]; the node-side
     incidence ``spring_touched_node`` (T), ``spring_touched_start`` (T+1),
     ``spring_touched_entry`` (E, entries by node) and ``spring_entry_row`` (E, each entry's spring).

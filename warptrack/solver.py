@@ -171,10 +171,11 @@ def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_o
 
 
 def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
-                       energy_out, rate_out):
+                       energy_out, rate_out, node_u_lo=None):
     """Force of every multi-point spring into ``force_out`` [N or N·m] (State.spring_force);
-    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account. One
-    block of ``SPRING_BLOCK_DIM`` lanes per spring (kernels/springs.py)."""
+    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account;
+    ``node_u_lo`` the displacement's float32 remainder (State.node_u_lo) or None. One block of
+    ``SPRING_BLOCK_DIM`` lanes per spring (kernels/springs.py)."""
     if model.spring_count == 0:
         return
     wp.launch_tiled(
@@ -182,8 +183,10 @@ def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, dam
         dim=[model.spring_count],
         block_dim=k_springs.SPRING_BLOCK_DIM,
         inputs=[
-            model.spring_start, model.spring_node, model.spring_coeff, model.spring_stiffness,
-            model.spring_damping, node_u, node_v, energy_in, rate_in, float(dt), int(damping_on),
+            model.spring_start, model.spring_node, model.spring_coeff, model.spring_coeff_sum,
+            model.spring_stiffness, model.spring_damping, node_u,
+            _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo, node_v, energy_in, rate_in,
+            float(dt), int(damping_on),
         ],
         outputs=[force_out, energy_out, rate_out],
         device=model.device,
@@ -484,7 +487,8 @@ class ExplicitSolver:
                               state_out.connector_force, state_out.connector_energy, self.node_f,
                               state_in.connector_dv, state_out.connector_dv)
         eval_spring_forces(model, state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate,
-                           dt, 1, state_out.spring_force, state_out.spring_energy, state_out.spring_rate)
+                           dt, 1, state_out.spring_force, state_out.spring_energy, state_out.spring_rate,
+                           node_u_lo=state_in.node_u_lo)
         scatter_spring_forces(model, state_out.spring_force, self.node_f)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
                               state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
@@ -566,7 +570,7 @@ class ExplicitSolver:
                          self._empty_vec6, out, node_u_lo=u_lo)
         eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
         eval_spring_forces(model, u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force,
-                           self._empty_vec2d, self._empty_float)
+                           self._empty_vec2d, self._empty_float, node_u_lo=u_lo)
         scatter_spring_forces(model, self._spring_force, out)
         eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
 

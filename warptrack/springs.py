@@ -12,6 +12,10 @@ rotation θ the weighted least-squares rotation of the nodes about their centroi
 point becomes w_i F on node i and a moment M the linear distribution w_i (J⁻¹M) × r_i: the
 statically equivalent loads of a uniform and a linearly varying pressure. :func:`coupling_rows`
 gives these six rows; a spring between two couplings is the difference of the two ends' rows.
+
+A *tie* (as ABAQUS's ``*TIE``, here by penalty) holds a node on a face of a non-matching mesh:
+d = u_node − Σ N_i(ξ, η) u_i along each axis, N_i the face's bilinear shape functions at the
+node (:func:`bilinear_weights` on a tensor grid, :meth:`ModelBuilder.add_tie`).
 """
 
 from __future__ import annotations
@@ -165,3 +169,25 @@ def coupling_rows(positions: np.ndarray, weights: np.ndarray) -> np.ndarray:
         axis = Jinv[:, a]
         rows[3 + a] = w[:, None] * np.cross(axis[None, :], r)
     return rows
+
+
+def bilinear_weights(xs: np.ndarray, ys: np.ndarray, points: np.ndarray):
+    """The cell of the tensor grid ``xs`` × ``ys`` [m] (increasing) holding each point of
+    ``points`` [m] (n, 2), and the bilinear shape functions there: returns (i, j, w) with i, j
+    (n) the cell's lower corner indices and w (n, 4) the weights of its corners (i, j),
+    (i+1, j), (i+1, j+1), (i, j+1), Σ w = 1. A point outside the grid is an error."""
+    xs, ys = np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
+    pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    span = 1e-9 * max(xs[-1] - xs[0], ys[-1] - ys[0])
+    out = ((pts[:, 0] < xs[0] - span) | (pts[:, 0] > xs[-1] + span)
+           | (pts[:, 1] < ys[0] - span) | (pts[:, 1] > ys[-1] + span))
+    if np.any(out):
+        k = int(np.argmax(out))
+        raise ValueError(f"bilinear_weights: point {pts[k].tolist()} is outside the grid "
+                         f"[{xs[0]}, {xs[-1]}] x [{ys[0]}, {ys[-1]}] m")
+    i = np.clip(np.searchsorted(xs, pts[:, 0], side="right") - 1, 0, len(xs) - 2)
+    j = np.clip(np.searchsorted(ys, pts[:, 1], side="right") - 1, 0, len(ys) - 2)
+    xi = np.clip((pts[:, 0] - xs[i]) / (xs[i + 1] - xs[i]), 0.0, 1.0)
+    eta = np.clip((pts[:, 1] - ys[j]) / (ys[j + 1] - ys[j]), 0.0, 1.0)
+    w = np.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], axis=1)
+    return i, j, w

@@ -56,8 +56,9 @@ class MeshPreset:
         rail_cells_per_fastener: rail elements along x per fastener spacing [-].
         rail_web_cells: rail web elements over its height [-].
         track_cells_per_fastener: slab/base/subgrade elements along x per fastener spacing [-].
-        slab_dy: largest lateral cell in the slab footprint [m].
-        base_dy: largest lateral cell between the slab edge and the base edge [m].
+        slab_dy: largest lateral cell in the slab footprint before ``lateral_division`` [m].
+        base_dy: largest lateral cell between the slab edge and the base edge before
+            ``lateral_division`` [m].
         subgrade_dy: largest lateral cell beyond the base edge [m].
         subgrade_grading: growth ratio of the lateral cells beyond the base edge [-]: 1 (default)
             cells of ``subgrade_dy``; > 1 cells starting at ``base_dy`` at the base edge and
@@ -65,22 +66,26 @@ class MeshPreset:
             stress singularity; README, static study).
         patch_extent_y: lateral half-extent a_y of the joint patch [m]; None: up to the first
             fastener node line (rail centre − fastener spread).
-        patch_y_cells: cells across the patch's lateral extent [-].
-        patch_margin: the patch reaches at least this far beyond the notch radius along x [m].
-        boss_core_fraction: core rectangle corner radius / boss radius [-].
-        boss_radial_cells, notch_radial_cells: cells from the boss core to its circle, and from the
-            notch circle to the patch edge [-].
-        slab_cells_z, ca_cells_z, base_cells_z, surface_cells_z, bottom_cells_z, body_cells_z:
-            elements through each layer [-].
-        probe_slabs: the middle slabs (an odd count, centred on the probe slab; 0: none) whose
-            track bed is refined along x between their second and second-last fastener [-].
-        probe_refinement: factor on ``track_cells_per_fastener`` there [-]. Why: the CA mortar's
-            vertical stress has a local maximum under each fastener (on the fine mesh its envelope
-            dips by roughly 10–15 % between two fasteners), and a cell of one fastener
-            spacing (coarse) or half of one (paper) averages part of that peak away. Refining
-            only the probe slab costs +3 % elements and lifts the paper preset's CA stress at
-            the probe by +3.5 % (static study, README "Mesh convergence"), at no cost to the
-            time step (set by the rail's cells).
+        patch_y_cells: cells across the patch's lateral extent before ``lateral_division`` [-].
+        lateral_division: every lateral cell of the track bed (joint patch, slab footprint with
+            the rail seat, base strip; the first graded subgrade cell too) cut into this many
+            equal cells [-]. Why: the lateral lines run between fixed lines (patch edge, rail
+            seat edges and centre, slab and base edges), and filling each interval with cells no
+            longer than a size does not nest: the paper preset's cells between 0.45 m and the
+            rail seat were the coarse preset's, and no preset cut the rail seat's two cells. A
+            division nests: the presets keep the coarse sizes and divide by 1, 2 and 4, so each
+            preset's lines hold the previous one's and every lateral cell near the probe halves
+            from one preset to the next (issue 6's mesh convergence).
+        subgrade_lateral_step: 1 (default): the subgrade layers stand on the track bed's plan mesh
+            and share every node with the base. n > 1: the subgrade gets its own tensor grid,
+            whose x lines are the track bed's outside the probe zone and whose y lines under the
+            base are every n-th of the track bed's (and the base edge; the track bed's beyond
+            it); the base's bottom nodes that are not subgrade nodes are tied to the subgrade's
+            top faces (``TrackOptions.tie_penalty``). Why: the CA mortar stress at the probe
+            needs fine lateral cells in the track bed, and on a shared plan every lateral line
+            also runs through the whole subgrade, which does not need them. Every subgrade line
+            being a track bed line, each base bottom face lies on one subgrade face, and the
+            tie passes the patch test (tests/test_tie.py).
     """
 
     name: str = "custom"
@@ -105,11 +110,13 @@ class MeshPreset:
     body_cells_z: int = 2
     probe_slabs: int = 0
     probe_refinement: int = 1
+    lateral_division: int = 1
+    subgrade_lateral_step: int = 1
 
     def __post_init__(self):
         ints = ["rail_cells_per_fastener", "rail_web_cells", "track_cells_per_fastener", "patch_y_cells",
                 "boss_radial_cells", "notch_radial_cells", "slab_cells_z", "ca_cells_z", "base_cells_z",
-                "surface_cells_z", "bottom_cells_z", "body_cells_z", "probe_refinement"]
+                "surface_cells_z", "bottom_cells_z", "body_cells_z", "probe_refinement", "lateral_division", "subgrade_lateral_step"]
         for n in ints:
             v = getattr(self, n)
             if not (isinstance(v, int) and 1 <= v <= 64):
@@ -129,10 +136,15 @@ class MeshPreset:
 
 
 PRESETS = {
-    # The three presets are one family: paper halved (coarse) and doubled (fine) along every
-    # direction whose count allows it, so that coarse -> paper -> fine refines the same directions
-    # twice (mesh convergence, README). Not refined: the rail's cross-section (its foot and head
-    # boxes), and the lug boss's and notches' radial cells from coarse to paper (one cell each).
+    # The three presets are one nested family: paper is coarse with every count doubled and every
+    # size halved along every direction (refine_preset(coarse, rail=2, track_z=2, track_y=2, x=2,
+    # subgrade=2)), and fine is paper doubled again, so that each preset's grid lines hold the
+    # previous one's and coarse -> paper -> fine halves every cell twice (mesh convergence,
+    # README; tests/test_track_builder.py checks the nesting). Not refined: the rail's
+    # cross-section (its foot and head boxes). The lateral cells are the coarse sizes divided by
+    # ``lateral_division`` (1, 2, 4); the subgrade has its own grid, tied to the base, with every
+    # second of the track bed's lateral lines under the base (``subgrade_lateral_step``), so the
+    # finest lateral lines do not run through the soil; it too halves from preset to preset.
     # All three refine the probe slab's track bed twice along x (probe_refinement): the CA
     # mortar's stress peak under the fastener is about half a fastener spacing wide.
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
@@ -141,23 +153,24 @@ PRESETS = {
         name="coarse", rail_cells_per_fastener=3, rail_web_cells=1, track_cells_per_fastener=1,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=2.5, patch_extent_y=0.45, patch_y_cells=1,
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
-        probe_slabs=1, probe_refinement=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=1, subgrade_lateral_step=2,
     ),
-    # About the paper's 100,440 C3D8R elements for the full-width model (110,880).
+    # About the paper's 100,440 C3D8R elements for the full-width model (104,432).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
-        slab_dy=0.25, base_dy=0.3, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=2,
+        slab_dy=0.5, base_dy=0.6, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=1,
+        boss_radial_cells=2, notch_radial_cells=2,
         slab_cells_z=2, ca_cells_z=2, base_cells_z=2, surface_cells_z=2, bottom_cells_z=2, body_cells_z=2,
-        probe_slabs=1, probe_refinement=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=2, subgrade_lateral_step=2,
     ),
     # Twice the paper's density along every direction (rail, track bed and subgrade; about 8x
-    # the elements): every count doubled, every size halved.
+    # the elements).
     "fine": MeshPreset(
         name="fine", rail_cells_per_fastener=12, rail_web_cells=4, track_cells_per_fastener=4,
-        slab_dy=0.125, base_dy=0.15, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=4,
-        boss_radial_cells=2, notch_radial_cells=2,
+        slab_dy=0.5, base_dy=0.6, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=1,
+        boss_radial_cells=4, notch_radial_cells=4,
         slab_cells_z=4, ca_cells_z=4, base_cells_z=4, surface_cells_z=4, bottom_cells_z=4, body_cells_z=4,
-        probe_slabs=1, probe_refinement=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=4, subgrade_lateral_step=2,
     ),
 }
 
@@ -176,7 +189,7 @@ def get_preset(preset) -> MeshPreset:
 REFINEMENT_GROUPS = {
     "rail": ("rail_cells_per_fastener", "rail_web_cells"),
     "track_z": ("slab_cells_z", "ca_cells_z", "base_cells_z"),
-    "track_y": ("slab_dy", "base_dy", "patch_y_cells", "boss_radial_cells", "notch_radial_cells"),
+    "track_y": ("lateral_division", "boss_radial_cells", "notch_radial_cells"),
     "x": ("track_cells_per_fastener",),
     "subgrade": ("subgrade_dy", "surface_cells_z", "bottom_cells_z", "body_cells_z"),
     # the subgrade group's parts, to split its change (not combined with "subgrade" itself)
@@ -219,10 +232,11 @@ def refine_preset(preset, name: str | None = None, **factors: int) -> MeshPreset
 
 
 # -- grid lines ------------------------------------------------------------------------------------
-def _fill(a: float, b: float, h: float) -> list[float]:
-    """Points after ``a`` up to and including ``b`` [m], equal cells no longer than ``h``."""
-    n = max(1, math.ceil((b - a) / h - 1e-9))
-    return [a + (b - a) * i / n for i in range(1, n + 1)]
+def _fill(a: float, b: float, h: float, division: int = 1) -> list[float]:
+    """Points after ``a`` up to and including ``b`` [m]: equal cells no longer than ``h``, each
+    cut into ``division`` equal cells."""
+    n = max(1, math.ceil((b - a) / h - 1e-9)) * division
+    return [a + (b - a) * i / n for i in range(1, n)] + [b]
 
 
 def _lines(keys, h) -> np.ndarray:
@@ -277,14 +291,15 @@ def track_y_lines(geom: TrackGeometry, preset: MeshPreset, spread: float) -> tup
     R = geom.notch_radius
     if not (R + 0.05 <= a_y <= first + 1e-12):
         raise ValueError(f"MeshPreset.patch_extent_y = {a_y} is outside [{R + 0.05:.4g}, {first:.4g}] m")
-    ys = [0.0] + [a_y * i / preset.patch_y_cells for i in range(1, preset.patch_y_cells + 1)]
+    k = preset.lateral_division
+    ys = [0.0] + _fill(0.0, a_y, a_y / preset.patch_y_cells, k)
     if first > a_y + 1e-9:
-        ys += _fill(a_y, first, preset.slab_dy)
-    if spread > 0:
-        ys += [yr, yr + spread]
-    ys += _fill(ys[-1], geom.slab_width / 2, preset.slab_dy)
-    ys += _fill(ys[-1], geom.base_width / 2, preset.base_dy)
-    ys += _graded(ys[-1], geom.subgrade_width / 2, preset.base_dy, preset.subgrade_dy,
+        ys += _fill(a_y, first, preset.slab_dy, k)
+    if spread > 0:  # the rail seat: its edges and centre, each half cut into k cells
+        ys += _fill(first, yr, spread, k) + _fill(yr, yr + spread, spread, k)
+    ys += _fill(ys[-1], geom.slab_width / 2, preset.slab_dy, k)
+    ys += _fill(ys[-1], geom.base_width / 2, preset.base_dy, k)
+    ys += _graded(ys[-1], geom.subgrade_width / 2, preset.base_dy / k, preset.subgrade_dy,
                   preset.subgrade_grading)
     return np.array(ys), float(a_y)
 
@@ -300,6 +315,31 @@ def _graded(a: float, b: float, h0: float, h: float, ratio: float) -> list[float
         out.append(x)
         step *= ratio
     return out + _fill(x, b, h) if x < b - 1e-9 else out
+
+
+def subgrade_lines(geom: TrackGeometry, preset: MeshPreset, track_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x and y lines (y >= 0) [m] of the subgrade's own tensor grid (``preset.subgrade_lateral_step``
+    n > 1): the track bed's x lines without the probe zone's refinement; under the base every
+    n-th of the track bed's y lines ``track_y`` (from the centre line) and the base edge, beyond
+    it the track bed's lines. Each is a track bed line, so the subgrade grid nests in the base's."""
+    xs = track_x_lines(geom, dataclasses.replace(preset, probe_refinement=1))
+    edge = geom.base_width / 2
+    under = track_y[track_y <= edge + 1e-9]
+    ys = list(under[::preset.subgrade_lateral_step])
+    if ys[-1] < edge - 1e-9:
+        ys.append(under[-1])
+    ys += [float(y) for y in track_y if y > edge + 1e-9]
+    return xs, np.array(ys)
+
+
+def _tensor_plan(xs: np.ndarray, ys: np.ndarray):
+    """Nodes (P, 2) and counter-clockwise quads (Q, 4) of the tensor grid of ``xs`` × ``ys``."""
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    ny = len(ys)
+    i, j = np.meshgrid(np.arange(len(xs) - 1), np.arange(ny - 1), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    quads = np.stack([i * ny + j, (i + 1) * ny + j, (i + 1) * ny + j + 1, i * ny + j + 1], axis=1)
+    return np.stack([X.ravel(), Y.ravel()], axis=1), quads
 
 
 def rail_lines(geom: TrackGeometry, preset: MeshPreset):
@@ -459,6 +499,9 @@ class TrackMesh:
             fall short of the circular notches [m²] (the slab's plan area exceeds its closed form
             by this much).
         half: True for the half model (y >= 0).
+        subgrade_x_lines, subgrade_y_lines: the subgrade's own tensor grid lines [m] (over the
+            modelled width; ``preset.subgrade_lateral_step`` > 1), or None when the subgrade
+            stands on the plan mesh.
     """
 
     geometry: TrackGeometry
@@ -477,6 +520,8 @@ class TrackMesh:
     boss_angles: np.ndarray | None = None
     boss_area_deficit: float = 0.0
     notch_deficit: float = 0.0
+    subgrade_x_lines: np.ndarray | None = None
+    subgrade_y_lines: np.ndarray | None = None
 
     @property
     def hex_count(self) -> int:
@@ -519,13 +564,9 @@ def _plan_mesh(geom: TrackGeometry, preset: MeshPreset, half: bool, spread: floa
         patch_rects.append((xj - a_l, xj + a_r))
     ys = ys_half if half else np.concatenate([-ys_half[:0:-1], ys_half])
     # tensor cells outside the patches
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    grid_nodes = np.stack([X.ravel(), Y.ravel()], axis=1)
-    ny = len(ys)
-    i, j = np.meshgrid(np.arange(len(xs) - 1), np.arange(ny - 1), indexing="ij")
-    i, j = i.ravel(), j.ravel()
-    xc = 0.5 * (xs[i] + xs[i + 1])
-    yc = 0.5 * (ys[j] + ys[j + 1])
+    grid_nodes, grid_quads = _tensor_plan(xs, ys)
+    centre = grid_nodes[grid_quads].mean(axis=1)
+    xc, yc = centre[:, 0], centre[:, 1]
     in_patch = np.zeros(xc.shape, dtype=bool)
     for x0, x1 in patch_rects:
         in_patch |= (xc > x0) & (xc < x1) & (np.abs(yc) < a_y)
@@ -535,7 +576,7 @@ def _plan_mesh(geom: TrackGeometry, preset: MeshPreset, half: bool, spread: floa
     tag = np.where(np.abs(yc) > geom.base_width / 2, TAG_SUBGRADE,
                    np.where(np.abs(yc) > geom.slab_width / 2, TAG_BASE, np.where(on_slab, TAG_SLAB, TAG_GAP)))
     keep = ~in_patch
-    g = np.stack([i * ny + j, (i + 1) * ny + j, (i + 1) * ny + j + 1, i * ny + j + 1], axis=1)[keep]
+    g = grid_quads[keep]
     pts.append(grid_nodes)
     quads.append(g + base_offset)
     tags.append(tag[keep])
@@ -587,25 +628,33 @@ def build_track_mesh(geom: TrackGeometry | None = None, preset="coarse", *, half
         z_boss = np.concatenate([z_ring[z_ring < geom.z_boss_top - 1e-9], [geom.z_boss_top]])
     else:  # the boss top replaces the slab top level: no sliver layer on the boss
         z_boss = np.concatenate([z_ring[:-1], [geom.z_boss_top]])
-    all_tags = np.ones(len(pt), dtype=bool)
     in_base = pt != TAG_SUBGRADE
+    sub_x = sub_y = None
+    if p.subgrade_lateral_step == 1:  # the subgrade on the track bed's plan: shared nodes
+        sub_nodes, sub_quads = pn, pq
+    else:  # its own tensor grid; the base's bottom nodes off it are tied (track/model.py)
+        sub_x, sub_y = subgrade_lines(geom, p, ys[ys >= 0.0])
+        if not half:
+            sub_y = np.concatenate([-sub_y[:0:-1], sub_y])
+        sub_nodes, sub_quads = _tensor_plan(sub_x, sub_y)
     levels = {
-        "subgrade_body": (z_body, all_tags),
-        "subgrade_bottom": (z_bottom, all_tags),
-        "subgrade_surface": (z_surface, all_tags),
-        "base": (z_base, in_base),
-        "ca_mortar": (z_ca, pt == TAG_SLAB),
-        "slab": (z_slab, pt == TAG_SLAB),
-        "lug_boss": (z_boss, pt == TAG_BOSS),
+        "subgrade_body": (z_body, sub_nodes, sub_quads),
+        "subgrade_bottom": (z_bottom, sub_nodes, sub_quads),
+        "subgrade_surface": (z_surface, sub_nodes, sub_quads),
+        "base": (z_base, pn, pq[in_base]),
+        "ca_mortar": (z_ca, pn, pq[pt == TAG_SLAB]),
+        "slab": (z_slab, pn, pq[pt == TAG_SLAB]),
+        "lug_boss": (z_boss, pn, pq[pt == TAG_BOSS]),
     }
     if ring == "soft":
-        levels["resin_ring"] = (z_ring[z_ring <= geom.z_slab_top + 1e-9], pt == TAG_RING)
+        levels["resin_ring"] = (z_ring[z_ring <= geom.z_slab_top + 1e-9], pn, pq[pt == TAG_RING])
     mesh = TrackMesh(geometry=geom, preset=preset, half=half, ring=ring, plan_nodes=pn, plan_quads=pq,
                      plan_tags=pt, x_lines=xs, y_lines=ys, patch_extent=(a_y,),
                      z_levels={k: v[0] for k, v in levels.items()}, boss_angles=alpha,
-                     boss_area_deficit=polygon_area_deficit(alpha), notch_deficit=notch_deficit)
-    for name, (zs, sel) in levels.items():
-        nodes, hexes = _extrude(pn, pq[sel], zs)
+                     boss_area_deficit=polygon_area_deficit(alpha), notch_deficit=notch_deficit,
+                     subgrade_x_lines=sub_x, subgrade_y_lines=sub_y)
+    for name, (zs, nodes2d, quads) in levels.items():
+        nodes, hexes = _extrude(nodes2d, quads, zs)
         mesh.parts.append((name, nodes, hexes))
     rx, boxes = rail_lines(geom, preset)
     rails = [geom.rail_y] if half else [-geom.rail_y, geom.rail_y]

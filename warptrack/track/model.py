@@ -21,7 +21,12 @@ Supports and boundaries:
   uses a single pair. Each pair has three connectors (x, y, z) with the fastener's longitudinal,
   lateral and vertical stiffness and damping times the pair's weight.
 * **Layers** (slab, CA mortar, base, subgrade layers, lug boss on the base) are tied by shared
-  nodes. The lug boss is not connected to the slab (the resin ring is a void) unless
+  nodes. Where the subgrade has its own, coarser plan grid (``MeshPreset.subgrade_lateral_step``), the
+  base's bottom nodes that are not subgrade nodes are tied to the subgrade's top faces by penalty
+  springs (three per node, x, y and z: d = u_node − Σ N_i u_i with the face's bilinear shape
+  functions N_i at the node), stiffness ``tie_penalty`` × E A / h of the base cell above the node
+  (its plan tributary area A and height h): the tie is 1/``tie_penalty`` as compliant as that
+  concrete cell, far stiffer than the soil it bears on. The lug boss is not connected to the slab (the resin ring is a void) unless
   ``ring="soft"``.
 * **Ends** x = 0 and x = L of the base, the subgrade and the lug bosses: x displacement fixed
   (symmetric constraint).
@@ -42,10 +47,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..builder import HourglassSettings, ModelBuilder
-from ..springs import coupling_rows, rectangle_weights
+from ..springs import bilinear_weights, coupling_rows, rectangle_weights
 from .geometry import TrackGeometry
 from .materials import TrackMaterials, track_materials
 from .mesh import MeshCheck, MeshPreset, TrackMesh, build_track_mesh, check_element_size, get_preset
+from .mesh import TAG_SUBGRADE
+from .mesh import quad_areas as _quad_areas
 
 LATERAL_MODES = ("absorbing", "roller", "fixed", "free")
 FASTENER_MODELS = ("distributed", "point")
@@ -79,6 +86,11 @@ class TrackOptions:
         mesh_check: the element-size check (warns when too coarse).
         hourglass: hourglass settings passed to ``finalize``.
         merge_tolerance: nodes closer than this are merged (tied) [m].
+        tie_penalty: stiffness of the base–subgrade tie springs as a multiple of the axial
+            stiffness E A / h of the base cell above each tied node [-] (only with
+            ``MeshPreset.subgrade_lateral_step``; module docstring). 10: the tie's own frequency is
+            about √(2·10) c/h, 1.7 times the base cell's and far below the rail's, so it does
+            not lower the time step (the solver's stable_dt counts it).
     """
 
     half_model: bool = True
@@ -99,6 +111,7 @@ class TrackOptions:
     mesh_check: MeshCheck = field(default_factory=MeshCheck)
     hourglass: HourglassSettings | None = None
     merge_tolerance: float = 1e-6
+    tie_penalty: float = 100.0
 
     def __post_init__(self):
         if self.fastener_vertical_stiffness <= 0 or not math.isfinite(self.fastener_vertical_stiffness):
@@ -118,6 +131,8 @@ class TrackOptions:
             raise ValueError(f"TrackOptions.ring = {self.ring!r} is not one of ('gap', 'soft')")
         if self.spring_distance is not None and not self.spring_distance > 0:
             raise ValueError(f"TrackOptions.spring_distance = {self.spring_distance} is outside (0, inf) m")
+        if not (math.isfinite(self.tie_penalty) and 0.1 <= self.tie_penalty <= 1e4):
+            raise ValueError(f"TrackOptions.tie_penalty = {self.tie_penalty} is outside [0.1, 1e4]")
         if not (0 < self.merge_tolerance < 1e-3):
             raise ValueError(f"TrackOptions.merge_tolerance = {self.merge_tolerance} is outside (0, 1e-3) m")
 
@@ -160,6 +175,9 @@ class TrackInfo:
         boss_area_deficit: relative area deficit of the lug-boss polygon against π r² [-].
         end_nodes, rail_end_nodes, symmetry_nodes: nodes with fixed DOFs.
         absorbing_face_count: faces on the absorbing boundary.
+        tie_nodes: the base's bottom nodes tied to the subgrade's top faces, shape [T];
+            tie_springs: their spring ids, shape [T, 3] (x, y, z; −1 where every node of that
+            axis is fixed: the symmetry plane, the ends). Empty when the subgrade shares the plan.
         mesh_findings: the element-size check's findings (also warned).
     """
 
@@ -187,6 +205,8 @@ class TrackInfo:
     absorbing_face_count: int
     mesh_findings: list
     track_mesh: TrackMesh | None = None
+    tie_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    tie_springs: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
     @property
     def fastener_count(self) -> int:
@@ -322,6 +342,8 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
         f_con.append(con)
         f_spr.append(spr)
 
+    tie_nodes, tie_springs = _tie_base_to_subgrade(b, mesh, tm, loc, options, mats["base"].youngs_modulus, tol)
+
     # supports
     x, y, z = mesh.nodes.T
     at_end = (np.abs(x) < tol) | (np.abs(x - g.length) < tol)
@@ -375,8 +397,48 @@ def build_track_builder(geometry: TrackGeometry | None = None, materials: TrackM
         fastener_slab_footprint=slab_fp,
         boss_area_deficit=tm.boss_area_deficit, end_nodes=end_nodes, rail_end_nodes=rail_end_nodes,
         symmetry_nodes=symmetry_nodes, absorbing_face_count=faces, mesh_findings=findings, track_mesh=tm,
+        tie_nodes=tie_nodes, tie_springs=tie_springs,
     )
     return b, info
+
+
+def _tie_base_to_subgrade(b, mesh, tm: TrackMesh, loc: NodeLocator, options: TrackOptions, youngs_modulus: float,
+                          tol: float):
+    """Penalty springs from the base's bottom nodes that are not subgrade nodes to the subgrade's
+    top faces (module docstring); nothing when the subgrade shares the track bed's plan.
+    ``youngs_modulus``: the base's E [Pa]. Returns (tied nodes [T], spring ids [T, 3])."""
+    none = np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
+    xs, ys = tm.subgrade_x_lines, tm.subgrade_y_lines
+    if xs is None:
+        return none
+    g = tm.geometry
+    # the base's plan cells give each bottom node its tributary area (a quarter of each cell)
+    plan_nodes = tm.plan_nodes
+    quads = tm.plan_quads[tm.plan_tags != TAG_SUBGRADE]  # the base's cells
+    area = np.zeros(len(plan_nodes))
+    a4 = np.abs(_quad_areas(plan_nodes, quads)) / 4.0
+    np.add.at(area, quads.ravel(), np.repeat(a4, 4))
+    used = np.unique(quads)
+    on_base = loc.at(np.column_stack([plan_nodes[used], np.zeros(len(used))]))
+    subgrade = np.zeros(mesh.node_count, dtype=bool)
+    subgrade[mesh.node_set("subgrade_surface")] = True
+    hang = ~subgrade[on_base]
+    nodes, pts, trib = on_base[hang], plan_nodes[used][hang], area[used][hang]
+    if len(nodes) == 0:
+        return none
+    h = g.base_thickness / tm.preset.base_cells_z
+    k = options.tie_penalty * youngs_modulus * trib / h
+    i, j, weight = bilinear_weights(xs, ys, pts)
+    corners = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
+    master = np.stack([loc.at(np.column_stack([xs[ci], ys[cj], np.zeros(len(nodes))])) for ci, cj in corners], 1)
+    fixed = np.stack([(np.abs(pts[:, 0]) < tol) | (np.abs(pts[:, 0] - g.length) < tol),
+                      (np.abs(pts[:, 1]) < tol) & options.half_model, np.zeros(len(nodes), dtype=bool)], axis=1)
+    springs = np.full((len(nodes), 3), -1, dtype=np.int64)
+    for t in range(len(nodes)):
+        # an axis fixed at the node (the ends, the symmetry plane) is fixed at its face's nodes too
+        axes = np.flatnonzero(~fixed[t])
+        springs[t, axes] = b.add_tie(nodes[t], master[t], weight[t], float(k[t]), axes=axes)
+    return nodes, springs
 
 
 def _faces_of(mesh, part: str, axis: int, value: float, tol: float, boundary=None) -> np.ndarray:
