@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--temperature-c", type=float, default=20.0)
     ap.add_argument("--fastener-model", choices=["distributed", "point"], default="distributed",
                     help="TrackOptions.fastener_model")
+    ap.add_argument("--tie-penalty", type=float, nargs="+", default=[100.0],
+                    help="TrackOptions.tie_penalty; several values run every variant with each")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--report", type=Path, help="print the markdown table of a written record and stop")
     a = ap.parse_args(argv)
@@ -113,12 +115,14 @@ def main(argv=None) -> int:
     from warptrack.track.static_response import static_wheel_response
 
     wp.config.quiet = True
-    options = TrackOptions(half_model=True, fastener_model=a.fastener_model)
     presets = [preset_for(v) for v in a.variants]  # fail early on a bad name
     rec = {"benchmark": "static_convergence", "git_commit": git_commit(), "slabs": a.slabs,
            "prony_dt_s": a.prony_dt, "temperature_C": a.temperature_c, "fastener_model": a.fastener_model,
-           "device": "cpu", "variants": {}}
-    for v, p in zip(a.variants, presets):
+           "tie_penalty": a.tie_penalty, "device": "cpu", "variants": {}}
+    runs = [(v if len(a.tie_penalty) == 1 else f"{v}#tie_penalty={t:g}", p, t)
+            for t in a.tie_penalty for v, p in zip(a.variants, presets)]
+    for v, p, tie in runs:
+        options = TrackOptions(half_model=True, fastener_model=a.fastener_model, tie_penalty=tie)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the element-size check: known for these meshes
             r = static_wheel_response(p, slabs=a.slabs, prony_dt=a.prony_dt, temperature_C=a.temperature_c,

@@ -157,6 +157,8 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
     (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
     (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
+    (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),
+    (["--set", "mesh.lateral_division=0"], ["mesh.lateral_division", "[1, 64]"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2

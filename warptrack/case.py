@@ -35,6 +35,9 @@ class Case:
         fastener_damping: damping per fastener [N·s/m], ≥ 0.
         fastener_model: "distributed" (default: the rail pad and base plate footprints,
             ``TrackOptions.fastener_model``) or "point" (node pairs under the rail centre line).
+        tie_penalty: stiffness of the base–subgrade tie springs over the axial stiffness of the
+            base cell above each tied node [-], in [0.1, 1e4] (``TrackOptions.tie_penalty``;
+            the presets' subgrade has its own grid under the base).
         irregularity_class: US FRA vertical profile class 1–6, or 0 for a smooth rail.
         seed: random seed of the irregularity sample.
         slabs: number of slabs of the model, ≥ 3 (odd, so that a middle slab exists).
@@ -83,6 +86,7 @@ class Case:
     fastener_stiffness: float = 50e6
     fastener_damping: float = 7.5e4
     fastener_model: str = "distributed"
+    tie_penalty: float = 100.0
     irregularity_class: int = 6
     seed: int = 1
     slabs: int = 21
@@ -128,6 +132,8 @@ class Case:
         if not (self.fastener_damping >= 0):
             bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, ">= 0 kN*s/m")
         one_of("track.fastener_model", self.fastener_model, FASTENER_MODELS)
+        if not (math.isfinite(self.tie_penalty) and 0.1 <= self.tie_penalty <= 1e4):
+            bad("track.tie_penalty", self.tie_penalty, "[0.1, 1e4]")
         if self.irregularity_class not in range(0, 7):
             bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
         if self.slabs < 3 or self.slabs % 2 == 0:
@@ -195,6 +201,7 @@ _KEYS = [
     ("track", "fastener_stiffness_kN_per_mm", "fastener_stiffness", lambda v: v / 1e6, lambda v: float(v) * 1e6),
     ("track", "fastener_damping_kN_s_per_m", "fastener_damping", lambda v: v / 1e3, lambda v: float(v) * 1e3),
     ("track", "fastener_model", "fastener_model", _ident, str),
+    ("track", "tie_penalty", "tie_penalty", _ident, float),
     ("track", "slabs", "slabs", _ident, int),
     ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, lambda v: float(v) / 3.6),
     ("irregularity", "class", "irregularity_class", _ident, int),

@@ -104,7 +104,7 @@ def build_scenario(case: Case) -> Scenario:
     options = TrackOptions(half_model=case.model_width == "half",
                            fastener_vertical_stiffness=case.fastener_stiffness,
                            fastener_vertical_damping=case.fastener_damping,
-                           fastener_model=case.fastener_model)
+                           fastener_model=case.fastener_model, tie_penalty=case.tie_penalty)
     model, info = build_track_model(geometry, materials, case.mesh_preset(), case.device, options)
     params = VehicleParams(form="half" if case.model_width == "half" else "full")
     rails = [RailTopLine(x=np.asarray(r.x, float), node=np.asarray(r.nodes)) for r in info.rails]

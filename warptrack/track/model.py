@@ -88,9 +88,11 @@ class TrackOptions:
         merge_tolerance: nodes closer than this are merged (tied) [m].
         tie_penalty: stiffness of the base–subgrade tie springs as a multiple of the axial
             stiffness E A / h of the base cell above each tied node [-] (only with
-            ``MeshPreset.subgrade_lateral_step``; module docstring). 10: the tie's own frequency is
-            about √(2·10) c/h, 1.7 times the base cell's and far below the rail's, so it does
-            not lower the time step (the solver's stable_dt counts it).
+            ``MeshPreset.subgrade_lateral_step``; module docstring). 100 (default): the tie adds
+            1 % of one concrete cell's compliance, and the track's static response moves by
+            < 0.003 % from 100 to 1000 (paper preset, 5 slabs); its own frequency, about
+            √(2·100) c/h for the cell height h and wave speed c, stays below the rail cells'
+            and does not lower the time step (the solver's stable_dt counts it).
     """
 
     half_model: bool = True
