@@ -1,6 +1,9 @@
-"""Structured hexahedral mesh of the CRTS I track: every layer is an extrusion of one plan-view
-quadrilateral mesh, so layers that touch share nodes (they are tied when the builder merges
-coincident nodes).
+"""Structured hexahedral mesh of the CRTS I track: every layer of the track bed (base, CA mortar,
+slab, lug bosses) is an extrusion of one plan-view quadrilateral mesh, so layers that touch share
+nodes (they are tied when the builder merges coincident nodes). The subgrade layers stand either
+on the same plan mesh or (the presets, ``MeshPreset.subgrade_lateral_step`` = 2) on their own
+tensor grid, whose lines are a subset of the track bed's; the base's bottom nodes off that grid
+are then tied to the subgrade's top faces (track/model.py).
 
 Plan mesh (x along the track, y lateral):
 
@@ -18,7 +21,7 @@ angular steps Δθ_i is 1 − Σ sin Δθ_i / Σ Δθ_i (:func:`polygon_area_def
 boss of the ``coarse`` preset, 2.0 % for ``paper``. The notch's chord across the gap (between the
 two slab corners) cuts its circle's sagitta R − sqrt(R² − (g/2)²) = 2 mm.
 
-Extrusions (z levels from the preset): the three subgrade layers under the whole plan; the base
+Extrusions (z levels from the preset): the three subgrade layers under the whole width; the base
 under the base width; CA mortar and slab under the slab cells only; the lug boss on its cells from
 the base top to the boss top. The resin ring is a void by default (boss and slab are not connected:
 the ring's 40 mm of resin is far softer than either concrete); with ``ring="soft"`` its cells are
