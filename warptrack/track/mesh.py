@@ -64,7 +64,8 @@ class MeshPreset:
             ``lateral_division`` [m].
         subgrade_dy: largest lateral cell beyond the base edge [m].
         subgrade_grading: growth ratio of the lateral cells beyond the base edge [-]: 1 (default)
-            cells of ``subgrade_dy``; > 1 cells starting at ``base_dy`` at the base edge and
+            cells of ``subgrade_dy``; > 1 cells starting at ``base_dy`` / ``lateral_division``
+            (the base strip's cell) at the base edge and
             growing by this ratio up to ``subgrade_dy`` (the base edge bearing on the soil is a
             stress singularity; README, static study).
         patch_extent_y: lateral half-extent a_y of the joint patch [m]; None: up to the first
@@ -89,6 +90,21 @@ class MeshPreset:
             also runs through the whole subgrade, which does not need them. Every subgrade line
             being a track bed line, each base bottom face lies on one subgrade face, and the
             tie passes the patch test (tests/test_tie.py).
+        patch_margin: the patch reaches at least this far beyond the notch radius along x [m].
+        boss_core_fraction: core rectangle corner radius / boss radius [-].
+        boss_radial_cells, notch_radial_cells: cells from the boss core to its circle, and from the
+            notch circle to the patch edge [-].
+        slab_cells_z, ca_cells_z, base_cells_z, surface_cells_z, bottom_cells_z, body_cells_z:
+            elements through each layer [-].
+        probe_slabs: the middle slabs (an odd count, centred on the probe slab; 0: none) whose
+            track bed is refined along x between their second and second-last fastener [-].
+        probe_refinement: factor on ``track_cells_per_fastener`` there [-]. Why: the CA mortar's
+            vertical stress has a local maximum under each fastener (on the fine mesh its envelope
+            dips by roughly 10–15 % between two fasteners), and a cell of one fastener
+            spacing (coarse) or half of one (paper) averages part of that peak away. Refining
+            only the probe slab costs +3 % elements and lifts the paper preset's CA stress at
+            the probe by +3.5 % (static study of the presets of d825dd8, README "Mesh
+            convergence"), at no cost to the time step.
     """
 
     name: str = "custom"
@@ -119,7 +135,8 @@ class MeshPreset:
     def __post_init__(self):
         ints = ["rail_cells_per_fastener", "rail_web_cells", "track_cells_per_fastener", "patch_y_cells",
                 "boss_radial_cells", "notch_radial_cells", "slab_cells_z", "ca_cells_z", "base_cells_z",
-                "surface_cells_z", "bottom_cells_z", "body_cells_z", "probe_refinement", "lateral_division", "subgrade_lateral_step"]
+                "surface_cells_z", "bottom_cells_z", "body_cells_z", "probe_refinement", "lateral_division",
+                "subgrade_lateral_step"]
         for n in ints:
             v = getattr(self, n)
             if not (isinstance(v, int) and 1 <= v <= 64):
@@ -158,7 +175,7 @@ PRESETS = {
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
         probe_slabs=1, probe_refinement=2, lateral_division=1, subgrade_lateral_step=2,
     ),
-    # About the paper's 100,440 C3D8R elements for the full-width model (104,432).
+    # About the paper's 100,440 C3D8R elements for the full-width model (112,976).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=1,
