@@ -228,9 +228,10 @@ def test_base_tied_to_subgrade(which, request):
     weights sum to 1 and place the tied node on its face, so a rigid translation and any linear
     displacement field leave every tie unstretched (to rounding), and a node moved alone by δ
     along an axis stretches that axis's spring by δ. The stiffness is ``tie_penalty`` E A / h
-    of the base cell above (A its plan tributary area: the tied nodes' areas add up to the base's
-    plan area less the shared nodes' areas). Axes fixed at the node (the ends, the symmetry
-    plane) have no spring."""
+    of the base cell above (A a quarter of each base bottom face at the node, found here from the
+    mesh's elements; the quarters add up to the base's plan area). Axes fixed at the node (the
+    ends, the symmetry plane) have no spring. Tolerances: ``ROUNDING_RTOL`` (float64 sums of a
+    few hundred terms)."""
     from warptrack.springs import spring_arrays, spring_matrix
 
     b, info = request.getfixturevalue(which)

@@ -21,13 +21,13 @@ Supports and boundaries:
   uses a single pair. Each pair has three connectors (x, y, z) with the fastener's longitudinal,
   lateral and vertical stiffness and damping times the pair's weight.
 * **Layers** (slab, CA mortar, base, subgrade layers, lug boss on the base) are tied by shared
-  nodes. Where the subgrade has its own, coarser plan grid (``MeshPreset.subgrade_lateral_step``), the
-  base's bottom nodes that are not subgrade nodes are tied to the subgrade's top faces by penalty
-  springs (three per node, x, y and z: d = u_node − Σ N_i u_i with the face's bilinear shape
-  functions N_i at the node), stiffness ``tie_penalty`` × E A / h of the base cell above the node
-  (its plan tributary area A and height h): the tie is 1/``tie_penalty`` as compliant as that
-  concrete cell, far stiffer than the soil it bears on. The lug boss is not connected to the slab (the resin ring is a void) unless
-  ``ring="soft"``.
+  nodes. Where the subgrade has its own, coarser plan grid (``MeshPreset.subgrade_lateral_step``
+  > 1, the presets), the base's bottom nodes that are not subgrade nodes are tied to the
+  subgrade's top faces by penalty springs (three per node, x, y and z: d = u_node − Σ N_i u_i
+  with the face's bilinear shape functions N_i at the node), of stiffness ``tie_penalty`` ×
+  E A / h of the base cell above the node (its plan tributary area A and height h): the tie is
+  1/``tie_penalty`` as compliant as that concrete cell, far stiffer than the soil it bears on.
+  The lug boss is not connected to the slab (the resin ring is a void) unless ``ring="soft"``.
 * **Ends** x = 0 and x = L of the base, the subgrade and the lug bosses: x displacement fixed
   (symmetric constraint).
 * **Bottom**: absorbing (Lysmer–Kuhlemeyer dashpots) with, by default, the springs of the
@@ -88,11 +88,12 @@ class TrackOptions:
         merge_tolerance: nodes closer than this are merged (tied) [m].
         tie_penalty: stiffness of the base–subgrade tie springs as a multiple of the axial
             stiffness E A / h of the base cell above each tied node [-] (only with
-            ``MeshPreset.subgrade_lateral_step``; module docstring). 100 (default): the tie adds
-            1 % of one concrete cell's compliance, and the track's static response moves by
-            < 0.003 % from 100 to 1000 (paper preset, 5 slabs); its own frequency, about
-            √(2·100) c/h for the cell height h and wave speed c, stays below the rail cells'
-            and does not lower the time step (the solver's stable_dt counts it).
+            ``MeshPreset.subgrade_lateral_step`` > 1; module docstring). 100 (default): the tie
+            adds 1 % of one concrete cell's compliance, and the track's static response moved
+            by < 0.003 % from 100 to 1000 (paper preset on an earlier subgrade grid, 5 slabs,
+            README "Mesh convergence"); its own frequency, about √(2·100) c/h for the cell
+            height h and wave speed c, stays below the rail cells': the presets' time step is
+            unchanged (the solver's stable_dt counts it).
     """
 
     half_model: bool = True
