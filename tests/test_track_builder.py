@@ -98,8 +98,9 @@ def test_options_and_preset_validation():
 
 def test_graded_subgrade_lines():
     """``subgrade_grading`` > 1: the lateral cells beyond the base start at the base strip's cell
-    (``base_dy`` / ``lateral_division``) at the base edge and grow by the ratio until they reach ``subgrade_dy``, then stay at most that; the
-    lines still end at the subgrade's edge. Ratio 1 keeps the uniform cells (the presets)."""
+    (``base_dy`` / ``lateral_division``) at the base edge and grow by the ratio until they reach
+    ``subgrade_dy``, then stay at most that; the lines still end at the subgrade's edge. Ratio 1
+    keeps the uniform cells (the presets)."""
     import dataclasses
 
     from warptrack.track.mesh import track_y_lines
