@@ -15,8 +15,9 @@ uniform solution exactly (the bilinear face reproduces the linear field) and a f
 only adds compliance; and it exceeds the exact one by at most p h / (α E1) (h the upper cell's
 height), because the uniform stress with each tied node's face share F = p A carried by its
 spring of α E1 A / h is a statically admissible force field, whose complementary energy bounds
-the compliance from above and adds Σ F²/k = Σ p² A h / (α E1) ≤ p² A_total h / (α E1). When the grids do not nest, the transfer itself is off and the error does not go away
-with α (shown, not required, by ``test_non_nested_tie_keeps_an_error``).
+the compliance from above and adds Σ F²/k = Σ p² A h / (α E1) ≤ p² A_total h / (α E1). When
+the grids do not nest, the transfer itself is off and the error does not go away with α
+(``test_non_nested_tie_keeps_an_error``).
 """
 
 import numpy as np
@@ -52,7 +53,7 @@ def _column(upper: int, lower: int, alpha: float, device="cpu"):
     slab = mesh.node_set("slab")
     tied = slab[(np.abs(x[slab, 2] - H2) < 1e-9) & ~soil[slab]]
     grid = np.linspace(0.0, 1.0, lower + 1)
-    i, j, w = bilinear_weights(grid, grid, x[tied, :2])
+    ci, cj, w = bilinear_weights(grid, grid, x[tied, :2])
     tree = cKDTree(x)
 
     def share(p):  # a node's plan tributary area on a uniform grid of ``upper`` cells
@@ -61,8 +62,7 @@ def _column(upper: int, lower: int, alpha: float, device="cpu"):
 
     h = H1 / 2
     for t, n in enumerate(tied):
-        corners = [(i[t], j[t]), (i[t] + 1, j[t]), (i[t] + 1, j[t] + 1), (i[t], j[t] + 1)]
-        face = [tree.query([grid[a], grid[c], H2])[1] for a, c in corners]
+        face = [tree.query([grid[a], grid[c], H2])[1] for a, c in zip(ci[t], cj[t])]
         b.add_tie(n, face, w[t], alpha * E1 * share(x[n, :2]) / h)
     b.fix(np.flatnonzero(np.abs(x[:, 2]) < 1e-9), dofs=(2,))
     b.fix(np.flatnonzero(np.abs(x[:, 0]) < 1e-9), dofs=(0,))
@@ -111,9 +111,11 @@ def test_bilinear_weights():
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(0, 1.7, 50), rng.uniform(-1, 0.4, 50)])
     pts = np.vstack([pts, [[0.3, 0.0], [1.7, 0.4], [0.0, -1.0], [1.0, 0.2]]])
-    i, j, w = bilinear_weights(xs, ys, pts)
-    cx = np.stack([xs[i], xs[i + 1], xs[i + 1], xs[i]], axis=1)
-    cy = np.stack([ys[j], ys[j], ys[j + 1], ys[j + 1]], axis=1)
+    ci, cj, w = bilinear_weights(xs, ys, pts)
+    cx, cy = xs[ci], ys[cj]
+    # the corners are those of one grid cell, counter-clockwise from the lower left
+    assert np.all((ci[:, 1] == ci[:, 0] + 1) & (ci[:, 2] == ci[:, 1]) & (ci[:, 3] == ci[:, 0]))
+    assert np.all((cj[:, 1] == cj[:, 0]) & (cj[:, 2] == cj[:, 0] + 1) & (cj[:, 3] == cj[:, 2]))
     np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=0, atol=1e-14)
     np.testing.assert_allclose((w * cx).sum(axis=1), pts[:, 0], rtol=0, atol=1e-14)
     np.testing.assert_allclose((w * cy).sum(axis=1), pts[:, 1], rtol=0, atol=1e-14)

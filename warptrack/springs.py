@@ -173,9 +173,9 @@ def coupling_rows(positions: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 def bilinear_weights(xs: np.ndarray, ys: np.ndarray, points: np.ndarray):
     """The cell of the tensor grid ``xs`` × ``ys`` [m] (increasing) holding each point of
-    ``points`` [m] (n, 2), and the bilinear shape functions there: returns (i, j, w) with i, j
-    (n) the cell's lower corner indices and w (n, 4) the weights of its corners (i, j),
-    (i+1, j), (i+1, j+1), (i, j+1), Σ w = 1. A point outside the grid is an error."""
+    ``points`` [m] (n, 2), and the bilinear shape functions there: returns (ci, cj, w), each
+    (n, 4): the grid indices of the cell's corners (i, j), (i+1, j), (i+1, j+1), (i, j+1) and
+    their weights, Σ w = 1. A point outside the grid is an error."""
     xs, ys = np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
     span = 1e-9 * max(xs[-1] - xs[0], ys[-1] - ys[0])
@@ -190,4 +190,6 @@ def bilinear_weights(xs: np.ndarray, ys: np.ndarray, points: np.ndarray):
     xi = np.clip((pts[:, 0] - xs[i]) / (xs[i + 1] - xs[i]), 0.0, 1.0)
     eta = np.clip((pts[:, 1] - ys[j]) / (ys[j + 1] - ys[j]), 0.0, 1.0)
     w = np.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], axis=1)
-    return i, j, w
+    ci = np.stack([i, i + 1, i + 1, i], axis=1)
+    cj = np.stack([j, j, j + 1, j + 1], axis=1)
+    return ci, cj, w

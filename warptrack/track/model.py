@@ -431,9 +431,8 @@ def _tie_base_to_subgrade(b, mesh, tm: TrackMesh, loc: NodeLocator, options: Tra
         return none
     h = g.base_thickness / tm.preset.base_cells_z
     k = options.tie_penalty * youngs_modulus * trib / h
-    i, j, weight = bilinear_weights(xs, ys, pts)
-    corners = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
-    master = np.stack([loc.at(np.column_stack([xs[ci], ys[cj], np.zeros(len(nodes))])) for ci, cj in corners], 1)
+    ci, cj, weight = bilinear_weights(xs, ys, pts)
+    master = loc.at(np.column_stack([xs[ci].ravel(), ys[cj].ravel(), np.zeros(ci.size)])).reshape(ci.shape)
     fixed = np.stack([(np.abs(pts[:, 0]) < tol) | (np.abs(pts[:, 0] - g.length) < tol),
                       (np.abs(pts[:, 1]) < tol) & options.half_model, np.zeros(len(nodes), dtype=bool)], axis=1)
     springs = np.full((len(nodes), 3), -1, dtype=np.int64)
