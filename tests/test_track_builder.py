@@ -271,8 +271,7 @@ def test_base_tied_to_subgrade(which, request):
     # the stiffness: tie_penalty E A / h, A a quarter of each base bottom face at the node
     hexes = mesh.hexes[mesh.hex_set("base")]
     bottom = hexes[np.all(np.abs(x[hexes[:, :4], 2]) < COORD_TOL, axis=1), :4]
-    q = x[bottom][:, :, :2]
-    face = 0.5 * np.abs(np.sum(q[:, :, 0] * np.roll(q[:, :, 1], -1, 1) - np.roll(q[:, :, 0], -1, 1) * q[:, :, 1], 1))
+    face = np.abs(quad_areas(x[:, :2], bottom))
     trib = np.zeros(mesh.node_count)
     np.add.at(trib, bottom.ravel(), np.repeat(face / 4, 4))
     width = g.base_width * (0.5 if info.options.half_model else 1.0)

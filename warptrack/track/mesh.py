@@ -352,6 +352,11 @@ def subgrade_lines(geom: TrackGeometry, preset: MeshPreset, track_y: np.ndarray)
     return xs, np.array(ys)
 
 
+def _mirrored(ys_half: np.ndarray) -> np.ndarray:
+    """Lines y >= 0 (from 0) [m] mirrored to the full width: −y_n … −y_1, 0, y_1 … y_n."""
+    return np.concatenate([-ys_half[:0:-1], ys_half])
+
+
 def _tensor_plan(xs: np.ndarray, ys: np.ndarray):
     """Nodes (P, 2) and counter-clockwise quads (Q, 4) of the tensor grid of ``xs`` × ``ys``."""
     X, Y = np.meshgrid(xs, ys, indexing="ij")
@@ -582,7 +587,7 @@ def _plan_mesh(geom: TrackGeometry, preset: MeshPreset, half: bool, spread: floa
             tags.append(patch.tags)
             base_offset += len(p)
         patch_rects.append((xj - a_l, xj + a_r))
-    ys = ys_half if half else np.concatenate([-ys_half[:0:-1], ys_half])
+    ys = ys_half if half else _mirrored(ys_half)
     # tensor cells outside the patches
     grid_nodes, grid_quads = _tensor_plan(xs, ys)
     centre = grid_nodes[grid_quads].mean(axis=1)
@@ -655,7 +660,7 @@ def build_track_mesh(geom: TrackGeometry | None = None, preset="coarse", *, half
     else:  # its own tensor grid; the base's bottom nodes off it are tied (track/model.py)
         sub_x, sub_y = subgrade_lines(geom, p, ys[ys >= 0.0])
         if not half:
-            sub_y = np.concatenate([-sub_y[:0:-1], sub_y])
+            sub_y = _mirrored(sub_y)
         sub_nodes, sub_quads = _tensor_plan(sub_x, sub_y)
     levels = {
         "subgrade_body": (z_body, sub_nodes, sub_quads),
