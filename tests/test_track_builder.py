@@ -10,13 +10,14 @@ import warnings
 import numpy as np
 import pytest
 
-from warptrack.mesh import face_area_vectors, hex_geometry
+from warptrack.mesh import face_area_vectors, hex_geometry, hex_shape_functions
 from warptrack.track.geometry import TrackGeometry
 from warptrack.track.materials import TABLE7, ca_mortar_material, track_materials
 from warptrack.track.mesh import (PRESETS, MeshCheck, MeshPreset, build_track_mesh, polygon_area_deficit,
                                   probe_zone, quad_areas, track_x_lines)
 from warptrack.track.model import PART_NAMES, TrackOptions, build_track_builder, build_track_model, track_hex_count
-from warptrack.track.probes import ca_mortar_profile, nodal_fit_weights, paper_probe, point_stress_weights, probe_point
+from warptrack.track.probes import (ca_mortar_profile, natural_coordinates, nodal_fit_weights, paper_probe,
+                                    point_stress_weights, probe_point)
 
 #: Volumes are sums of exact hexahedron volumes of flat-faced elements: only rounding remains.
 ROUNDING_RTOL = 1e-9
@@ -485,6 +486,29 @@ def test_nodal_fit_weights():
     w = nodal_fit_weights(c, (0.0, 0.0, 0.0))  # one layer in z: constant along z
     field = 1.0 + 4.0 * c[:, 0] - 2.0 * c[:, 1]
     assert math.isclose(w @ field, 1.0, abs_tol=FIT_ROUNDING) and math.isclose(w.sum(), 1.0, rel_tol=FIT_ROUNDING)
+
+
+def test_natural_coordinates_of_a_small_cell_far_from_the_origin():
+    """Newton's inverse of the trilinear map on the fine preset's CA mortar cell at the probe
+    (78.6 × 18.8 × 12.5 mm at x = 52.5 m, the probe point on its corner), and on the same cell
+    with one corner pulled out (not affine, so Newton iterates). The float64 rounding of x
+    (52.5 m · 1.1e-16) over a 79 mm cell resolves ξ to only ~1e-13: a convergence bound under
+    that is never met (1e-13 was, and the fine preset failed to build). The point must come back to
+    within a few ulp of 52.5 m (float64 rounding of the map)."""
+    lo = np.array([52.407875, 0.73375, 0.3125])
+    size = np.array([0.078625, 0.01875, 0.0125])
+    unit = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                     [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=float)
+    box = lo + unit * size
+    skewed = box.copy()
+    skewed[6] += 0.2 * size
+    atol = 8 * np.spacing(52.5)
+    for corners, xi_true in ((box, np.ones(3)), (box, np.array([0.3, -0.45, 0.6])),
+                             (skewed, np.array([0.3, -0.45, 0.6]))):
+        point = hex_shape_functions(*xi_true)[0] @ corners
+        xi = natural_coordinates(corners, point)
+        np.testing.assert_allclose(hex_shape_functions(*xi)[0] @ corners, point, rtol=0, atol=atol)
+        np.testing.assert_allclose(xi, xi_true, rtol=0, atol=2 * atol / size.min())
 
 
 def test_probe_zone_lines():

@@ -144,9 +144,19 @@ def containing_element(mesh: Mesh, point, hexes: np.ndarray | None = None) -> in
     return -1
 
 
+#: Newton step [-] below which natural_coordinates has converged (see there)
+XI_STEP_TOL = 1e-10
+
+
 def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.ndarray:
     """Parametric coordinates (ξ, η, ζ) of ``point`` [m] in the hexahedron with ``corners`` [8, 3]
-    [m] (C3D8 order): Newton's method on the trilinear map (exact in one step for a box)."""
+    [m] (C3D8 order): Newton's method on the trilinear map (exact in one step for a box).
+
+    Converged when a step is below ``XI_STEP_TOL``: Newton converges quadratically, so the error
+    after such a step is far smaller still, while a tighter bound would fall under the float64
+    rounding of ξ itself for a small element far from the origin (x ≈ 52 m over a 20 mm cell
+    resolves ξ to only ~1e-13).
+    """
     p = np.asarray(point, dtype=np.float64)
     xi = np.zeros(3)
     for _ in range(iterations):
@@ -154,7 +164,7 @@ def natural_coordinates(corners: np.ndarray, point, iterations: int = 30) -> np.
         r = N @ corners - p
         step = np.linalg.solve(corners.T @ dN, r)
         xi -= step
-        if np.max(np.abs(step)) < 1e-13:
+        if np.max(np.abs(step)) < XI_STEP_TOL:
             return xi
     raise ValueError(f"natural_coordinates: Newton did not converge for point {p.tolist()} m "
                      f"(last step {np.max(np.abs(step)):.3g}); is the element inverted?")
