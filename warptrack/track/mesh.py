@@ -80,6 +80,18 @@ class MeshPreset:
             division nests: the presets keep the coarse sizes and divide by 1, 2 and 4, so each
             preset's lines hold the previous one's and every lateral cell near the probe halves
             from one preset to the next (issue 6's mesh convergence).
+        lateral_grading: 0 (default): the cells between the joint patch and the rail seat and
+            between the rail seat and the slab edge are equal cells no longer than ``slab_dy``.
+            r > 1: they grow geometrically away from the rail seat, the first from the rail
+            seat's own cell, each at most r times its neighbour (the fewest cells that allow it),
+            before ``lateral_division``. Why: the CA mortar (ν = 0.45, Table 7) between two
+            concrete layers is nearly incompressible and confined; where a one-point cell of it
+            meets a neighbour several times wider, its pressure oscillates from cell to cell
+            (the one-point hexahedron's pressure is only weakly controlled as ν → 1/2), and the
+            oscillation grows with ν (ν = 0.30: none). On the presets before this field the
+            outboard cell was 5 times the rail seat's, and the static CA stress at the probe
+            did not converge (+2.04, +2.08 kPa from coarse to paper to fine; README "Mesh
+            convergence").
         subgrade_lateral_step: 1 (default): the subgrade layers stand on the track bed's plan mesh
             and share every node with the base. n > 1: the subgrade gets its own tensor grid,
             whose x lines are the track bed's outside the probe zone and whose y lines under the
@@ -130,6 +142,7 @@ class MeshPreset:
     probe_slabs: int = 0
     probe_refinement: int = 1
     lateral_division: int = 1
+    lateral_grading: float = 0.0
     subgrade_lateral_step: int = 1
 
     def __post_init__(self):
@@ -149,11 +162,18 @@ class MeshPreset:
                 and (self.probe_slabs == 0 or self.probe_slabs % 2 == 1)):
             raise ValueError(f"MeshPreset.probe_slabs = {self.probe_slabs!r} is outside {{0, 1, 3, 5, ..., 63}} "
                              "(an odd count: the slabs are centred on the middle one)")
+        if not (self.lateral_grading == 0.0 or (math.isfinite(self.lateral_grading) and 1.0 < self.lateral_grading <= 5.0)):
+            raise ValueError(f"MeshPreset.lateral_grading = {self.lateral_grading!r} is outside {{0}} ∪ (1, 5]")
         if not (math.isfinite(self.subgrade_grading) and 1.0 <= self.subgrade_grading <= 3.0):
             raise ValueError(f"MeshPreset.subgrade_grading = {self.subgrade_grading!r} is outside [1, 3]")
         if not (0.2 <= self.boss_core_fraction <= 0.8):
             raise ValueError(f"MeshPreset.boss_core_fraction = {self.boss_core_fraction} is outside [0.2, 0.8]")
 
+
+#: The presets' :attr:`MeshPreset.lateral_grading` [-]: neighbouring lateral cells of the slab
+#: footprint differ by at most this factor (the usual rule for graded meshes), which keeps the
+#: CA mortar's pressure smooth around the probe (README "Mesh convergence").
+LATERAL_GRADING = 2.0
 
 PRESETS = {
     # The three presets are one nested family: paper is coarse with every count doubled and every
@@ -170,27 +190,27 @@ PRESETS = {
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
     # positions and both ends of each slab, so 21 slabs cannot go below ~200 x cells.
     "coarse": MeshPreset(
-        name="coarse", rail_cells_per_fastener=3, rail_web_cells=1, track_cells_per_fastener=1,
+        name="coarse", rail_cells_per_fastener=2, rail_web_cells=1, track_cells_per_fastener=1,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=2.5, patch_extent_y=0.45, patch_y_cells=1,
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
-        probe_slabs=1, probe_refinement=2, lateral_division=1, subgrade_lateral_step=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=1, lateral_grading=LATERAL_GRADING, subgrade_lateral_step=4,
     ),
     # About the paper's 100,440 C3D8R elements for the full-width model (112,976).
     "paper": MeshPreset(
-        name="paper", rail_cells_per_fastener=6, rail_web_cells=2, track_cells_per_fastener=2,
+        name="paper", rail_cells_per_fastener=4, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=1,
         boss_radial_cells=2, notch_radial_cells=2,
         slab_cells_z=2, ca_cells_z=2, base_cells_z=2, surface_cells_z=2, bottom_cells_z=2, body_cells_z=2,
-        probe_slabs=1, probe_refinement=2, lateral_division=2, subgrade_lateral_step=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=2, lateral_grading=LATERAL_GRADING, subgrade_lateral_step=4,
     ),
     # Twice the paper's density along every direction (rail, track bed and subgrade; about 8x
     # the elements).
     "fine": MeshPreset(
-        name="fine", rail_cells_per_fastener=12, rail_web_cells=4, track_cells_per_fastener=4,
+        name="fine", rail_cells_per_fastener=8, rail_web_cells=4, track_cells_per_fastener=4,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=0.625, patch_extent_y=0.45, patch_y_cells=1,
         boss_radial_cells=4, notch_radial_cells=4,
         slab_cells_z=4, ca_cells_z=4, base_cells_z=4, surface_cells_z=4, bottom_cells_z=4, body_cells_z=4,
-        probe_slabs=1, probe_refinement=2, lateral_division=4, subgrade_lateral_step=2,
+        probe_slabs=1, probe_refinement=2, lateral_division=4, lateral_grading=LATERAL_GRADING, subgrade_lateral_step=4,
     ),
 }
 
@@ -259,6 +279,37 @@ def _fill(a: float, b: float, h: float, division: int = 1) -> list[float]:
     return [a + (b - a) * i / n for i in range(1, n)] + [b]
 
 
+def _grown_cells(length: float, first_neighbour: float, ratio: float, h: float) -> list[float]:
+    """Cells [m] filling ``length`` [m] that grow geometrically, c_i = s q^i (i = 1 … n, s =
+    ``first_neighbour``, the cell before them): the fewest n for which q <= ``ratio`` and the last
+    cell is no longer than ``h``; q solves Σ c_i = length (bisection; q < 1, cells shrinking, only
+    if one cell of s·ratio would overshoot a short interval)."""
+    for n in range(1, 200):
+        lo, hi = 0.0, ratio
+        total = lambda q: first_neighbour * sum(q ** i for i in range(1, n + 1))  # noqa: E731
+        if total(hi) < length - 1e-12:
+            continue  # n cells cannot fill it within the ratio
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if total(mid) < length else (lo, mid)
+        q = 0.5 * (lo + hi)
+        cells = [first_neighbour * q ** i for i in range(1, n + 1)]
+        if cells[-1] <= h * (1 + 1e-9):
+            cells[-1] += length - sum(cells)  # the bisection's last rounding
+            return cells
+    raise ValueError(f"no graded fill of {length} m from a {first_neighbour} m cell at ratio {ratio}")
+
+
+def _divided(a: float, cells, division: int) -> list[float]:
+    """Points after ``a`` [m]: the ends of ``cells`` [m] laid from ``a``, each cut into
+    ``division`` equal cells."""
+    out, x = [], a
+    for c in cells:
+        out += [x + c * i / division for i in range(1, division)] + [x + c]
+        x += c
+    return out
+
+
 def _lines(keys, h) -> np.ndarray:
     out = [keys[0]]
     for a, b in zip(keys[:-1], keys[1:]):
@@ -313,11 +364,19 @@ def track_y_lines(geom: TrackGeometry, preset: MeshPreset, spread: float) -> tup
         raise ValueError(f"MeshPreset.patch_extent_y = {a_y} is outside [{R + 0.05:.4g}, {first:.4g}] m")
     k = preset.lateral_division
     ys = [0.0] + _fill(0.0, a_y, a_y / preset.patch_y_cells, k)
+    r = preset.lateral_grading
+    seat = spread if spread > 0 else preset.slab_dy  # the rail seat's cell before division
     if first > a_y + 1e-9:
-        ys += _fill(a_y, first, preset.slab_dy, k)
+        if r > 0:  # growing from the rail seat towards the patch
+            ys += _divided(a_y, list(reversed(_grown_cells(first - a_y, seat, r, preset.slab_dy))), k)
+        else:
+            ys += _fill(a_y, first, preset.slab_dy, k)
     if spread > 0:  # the rail seat: its edges and centre, each half cut into k cells
         ys += _fill(first, yr, spread, k) + _fill(yr, yr + spread, spread, k)
-    ys += _fill(ys[-1], geom.slab_width / 2, preset.slab_dy, k)
+    if r > 0:
+        ys += _divided(ys[-1], _grown_cells(geom.slab_width / 2 - ys[-1], seat, r, preset.slab_dy), k)
+    else:
+        ys += _fill(ys[-1], geom.slab_width / 2, preset.slab_dy, k)
     ys += _fill(ys[-1], geom.base_width / 2, preset.base_dy, k)
     ys += _graded(ys[-1], geom.subgrade_width / 2, preset.base_dy / k, preset.subgrade_dy,
                   preset.subgrade_grading)
