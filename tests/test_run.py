@@ -159,6 +159,7 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
     (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),
     (["--set", "mesh.lateral_division=0"], ["mesh.lateral_division", "[1, 64]"]),
+    (["--set", "mesh.lateral_grading=0.5"], ["mesh.lateral_grading", "(1, 5]"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2

@@ -79,10 +79,13 @@ def test_rail_foot_converges_rail_head_node_does_not(fastener_model):
     does. Point fastener: its successive changes shrink below half. Distributed fastener: the
     foot sits on the pad's pressure and its changes are an order below the head's from the
     first halving on (``FOOT_CHANGE_RTOL`` of the value, under a fifth of the head's), the last
-    smaller than the first."""
+    smaller than the first. The rail starts from 3 cells per fastener spacing (the coarse
+    preset's before 63e2d96, which has 2): from 2 the first halving is not yet in the
+    logarithmic range (head changes 0.0111, 0.0095, 0.0110 mm)."""
     foot, head = [], []
+    base = dataclasses.replace(PRESETS["coarse"], rail_cells_per_fastener=3)
     for k in (1, 2, 4, 8):
-        c = _response(refine_preset("coarse", rail=k), fastener_model)["cases"]["wheel"]
+        c = _response(refine_preset(base, rail=k), fastener_model)["cases"]["wheel"]
         foot.append(c["rail_displacement_mm"])
         head.append(c["rail_head_displacement_mm"])
     d_foot, d_head = np.diff(foot), np.diff(head)

@@ -14,7 +14,7 @@ from warptrack.mesh import face_area_vectors, hex_geometry, hex_shape_functions
 from warptrack.track.geometry import TrackGeometry
 from warptrack.track.materials import TABLE7, ca_mortar_material, track_materials
 from warptrack.track.mesh import (PRESETS, MeshCheck, MeshPreset, build_track_mesh, polygon_area_deficit,
-                                  probe_zone, quad_areas, track_x_lines)
+                                  probe_zone, quad_areas, track_x_lines, track_y_lines)
 from warptrack.track.model import PART_NAMES, TrackOptions, build_track_builder, build_track_model, track_hex_count
 from warptrack.track.probes import (ca_mortar_profile, natural_coordinates, nodal_fit_weights, paper_probe,
                                     point_stress_weights, probe_point)
@@ -598,6 +598,30 @@ def test_default_ca_mortar_from_viscoelastic():
     series = visco.ca_mortar_prony(20.0)
     m = track_materials(20.0).ca_mortar
     assert m.youngs_modulus == series.youngs_modulus and m.prony_tau == tuple(series.tau)
+
+
+def test_slab_footprint_cells_are_graded():
+    """The lateral cells from the joint patch's edge to the slab edge (the CA mortar's footprint
+    away from the lug bosses) change by at most ``LATERAL_GRADING`` from one to the next, on
+    every preset and width (README "Mesh convergence": a cell several times wider than its
+    neighbour made the CA mortar's pressure overshoot there), and the graded cells fill their
+    intervals exactly. Rounding only."""
+    from warptrack.track.mesh import LATERAL_GRADING, _grown_cells
+
+    g = TrackGeometry()
+    for name in ("coarse", "paper", "fine"):
+        p = PRESETS[name]
+        assert p.lateral_grading == LATERAL_GRADING
+        ys, a_y = track_y_lines(g, p, g.rail_foot_width / 2)
+        zone = ys[(ys >= a_y - COORD_TOL) & (ys <= g.slab_width / 2 + COORD_TOL)]
+        d = np.diff(zone)
+        ratio = np.maximum(d[1:] / d[:-1], d[:-1] / d[1:])
+        assert ratio.max() <= LATERAL_GRADING * (1 + 1e-9), (name, ratio.max())
+    cells = _grown_cells(0.3725, 0.075, 2.0, 0.5)
+    assert math.isclose(sum(cells), 0.3725, rel_tol=1e-12) and len(cells) == 2
+    assert cells[0] / 0.075 <= 2.0 * (1 + 1e-9) and math.isclose(cells[1] / cells[0], cells[0] / 0.075, rel_tol=1e-6)
+    with pytest.raises(ValueError, match="lateral_grading"):
+        MeshPreset(lateral_grading=0.5)
 
 
 def test_presets_are_a_nested_family():

@@ -269,7 +269,7 @@ def _sections():
     from .track.mesh import MeshPreset
 
     return (_Overrides("geometry", TrackGeometry, exclude=("slab_count",), unitless=()),
-            _Overrides("mesh", MeshPreset, exclude=("name",), unitless=("boss_core_fraction", "subgrade_grading")))
+            _Overrides("mesh", MeshPreset, exclude=("name",), unitless=("boss_core_fraction", "subgrade_grading", "lateral_grading")))
 
 
 GEOMETRY, MESH = _sections()

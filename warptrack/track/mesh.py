@@ -84,14 +84,16 @@ class MeshPreset:
             between the rail seat and the slab edge are equal cells no longer than ``slab_dy``.
             r > 1: they grow geometrically away from the rail seat, the first from the rail
             seat's own cell, each at most r times its neighbour (the fewest cells that allow it),
-            before ``lateral_division``. Why: the CA mortar (ν = 0.45, Table 7) between two
-            concrete layers is nearly incompressible and confined; where a one-point cell of it
-            meets a neighbour several times wider, its pressure oscillates from cell to cell
-            (the one-point hexahedron's pressure is only weakly controlled as ν → 1/2), and the
-            oscillation grows with ν (ν = 0.30: none). On the presets before this field the
-            outboard cell was 5 times the rail seat's, and the static CA stress at the probe
-            did not converge (+2.04, +2.08 kPa from coarse to paper to fine; README "Mesh
-            convergence").
+            before ``lateral_division``. Why: the CA mortar (ν = 0.45, Table 7) is nearly
+            incompressible and confined between two concrete layers. Its vertical stress falls
+            steeply at the slab's free edge (a boundary layer about the layer's thickness wide),
+            and one-point cells wider than that answer with an overshoot of 10–25 % in the cell
+            next to the edge cell; the overshoot grows with ν (none at ν = 0.30) and appears
+            once the layer has interior nodes (``ca_cells_z`` >= 2). Ungraded, that cell was the
+            rail seat's outboard neighbour (5 times its width) on the paper preset, so the
+            probe's stress fit took it in, and the static CA stress at the probe did not
+            converge (+2.04, then +2.08 kPa from coarse to paper to fine). Graded, it lies two or
+            more cells from the probe (README "Mesh convergence").
         subgrade_lateral_step: 1 (default): the subgrade layers stand on the track bed's plan mesh
             and share every node with the base. n > 1: the subgrade gets its own tensor grid,
             whose x lines are the track bed's outside the probe zone and whose y lines under the
@@ -182,9 +184,14 @@ PRESETS = {
     # previous one's and coarse -> paper -> fine halves every cell twice (mesh convergence,
     # README; tests/test_track_builder.py checks the nesting). Not refined: the rail's
     # cross-section (its foot and head boxes). The lateral cells are the coarse sizes divided by
-    # ``lateral_division`` (1, 2, 4); the subgrade has its own grid, tied to the base, with every
-    # second of the track bed's lateral lines under the base (``subgrade_lateral_step``), so the
-    # finest lateral lines do not run through the soil; it too halves from preset to preset.
+    # ``lateral_division`` (1, 2, 4), those of the slab footprint graded away from the rail seat
+    # (``lateral_grading``, the CA mortar's pressure); the subgrade has its own grid, tied to the
+    # base, with every fourth of the track bed's lateral lines under the base
+    # (``subgrade_lateral_step``), so the finest lateral lines do not run through the soil; it
+    # too halves from preset to preset. The rail has 2, 4, 8 cells per fastener spacing and the
+    # subgrade every fourth line (they were 3, 6, 12 and every second): the static study put
+    # both below 0.6 % from coarse and 0.02 % from paper (README), and they pay for the graded
+    # lateral cells, keeping the paper preset near the paper's element count.
     # All three refine the probe slab's track bed twice along x (probe_refinement): the CA
     # mortar's stress peak under the fastener is about half a fastener spacing wide.
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
@@ -195,7 +202,7 @@ PRESETS = {
         slab_cells_z=1, ca_cells_z=1, base_cells_z=1, surface_cells_z=1, bottom_cells_z=1, body_cells_z=1,
         probe_slabs=1, probe_refinement=2, lateral_division=1, lateral_grading=LATERAL_GRADING, subgrade_lateral_step=4,
     ),
-    # About the paper's 100,440 C3D8R elements for the full-width model (112,976).
+    # About the paper's 100,440 C3D8R elements for the full-width model (113,296).
     "paper": MeshPreset(
         name="paper", rail_cells_per_fastener=4, rail_web_cells=2, track_cells_per_fastener=2,
         slab_dy=0.5, base_dy=0.6, subgrade_dy=1.25, patch_extent_y=0.45, patch_y_cells=1,
