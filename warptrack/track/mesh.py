@@ -1,7 +1,7 @@
 """Structured hexahedral mesh of the CRTS I track: every layer of the track bed (base, CA mortar,
 slab, lug bosses) is an extrusion of one plan-view quadrilateral mesh, so layers that touch share
 nodes (they are tied when the builder merges coincident nodes). The subgrade layers stand either
-on the same plan mesh or (the presets, ``MeshPreset.subgrade_lateral_step`` = 2) on their own
+on the same plan mesh or (the presets, ``MeshPreset.subgrade_lateral_step`` = 4) on their own
 tensor grid, whose lines are a subset of the track bed's; the base's bottom nodes off that grid
 are then tied to the subgrade's top faces (track/model.py).
 
@@ -189,9 +189,12 @@ PRESETS = {
     # base, with every fourth of the track bed's lateral lines under the base
     # (``subgrade_lateral_step``), so the finest lateral lines do not run through the soil; it
     # too halves from preset to preset. The rail has 2, 4, 8 cells per fastener spacing and the
-    # subgrade every fourth line (they were 3, 6, 12 and every second): the static study put
-    # both below 0.6 % from coarse and 0.02 % from paper (README), and they pay for the graded
-    # lateral cells, keeping the paper preset near the paper's element count.
+    # subgrade every fourth line (they were 3, 6, 12 and every second), which pays for the graded
+    # lateral cells and keeps the paper preset near the paper's element count. What that costs
+    # (static, 5 slabs, one wheel; README "Mesh convergence"): halving the rail's cells moves the
+    # rail foot +0.54 %, the CA stress +0.53 % and the fastener force +1.30 % from coarse, and
+    # +0.15 %, +0.11 %, +0.34 % from paper; halving the subgrade moves the CA stress and the
+    # fastener force by less than 0.03 % from either (the slab +0.63 %, +0.40 %).
     # All three refine the probe slab's track bed twice along x (probe_refinement): the CA
     # mortar's stress peak under the fastener is about half a fastener spacing wide.
     # Small: for host tests and short CPU runs. The tensor grid needs x lines at all 168 fastener
