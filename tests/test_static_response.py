@@ -105,3 +105,54 @@ def test_static_wheel_response_rejects_bad_input():
         static_wheel_response("coarse", slabs=3, prony_dt=0.0)
     with pytest.raises(ValueError, match="wheel_load"):
         static_wheel_response("coarse", slabs=3, wheel_load=-1.0)
+
+
+def test_ca_profile_is_the_slice_through_the_probe_element():
+    """``profile=True`` returns the CA mortar elements of the slice across the track through the
+    probe element, sorted by (z, y): the probe element's own stress is one of them, and the
+    slice spans the half model's CA mortar from the centre line to the slab edge."""
+    from warptrack.track.model import TrackOptions
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # element-size check of the coarse preset
+        r = static_wheel_response("coarse", slabs=3, load_cases={"wheel": [0.0]}, profile=True,
+                                  options=TrackOptions())
+    w = r["cases"]["wheel"]
+    p = w["ca_mortar_profile"]
+    keys = list(zip(p["z_m"], p["y_m"]))
+    assert keys == sorted(keys)
+    assert len(set(p["y_m"])) > 3 and len(set(p["z_m"])) == 1  # coarse: one cell through the CA mortar
+    assert any(s == w["ca_mortar_element_stress_kPa"] for s in p["stress_kPa"])
+    assert 0.0 < min(p["y_m"]) and max(p["y_m"]) < 1.2  # centroids inside the 2.4 m slab's half
+
+
+#: a lateral neighbour's excess that marks a one-point cell overshooting the CA mortar's edge
+#: boundary layer: the benchmark's threshold (benchmarks/ca_profile.py), 2 % of the point value
+SPIKE_FRACTION = 0.02
+
+
+def test_ca_pressure_overshoot_grows_with_poisson_ratio():
+    """The diagnosis behind the presets' graded lateral cells (README, mesh convergence): with two
+    cells through the CA mortar, its σ_zz falls steeply at the slab's free edge, and a one-point
+    cell wider than that boundary layer next to the edge cell overshoots both neighbours. The
+    overshoot is a near-incompressibility effect: it grows with the CA mortar's Poisson's ratio
+    (none at 0.30; Table 7's 0.45 gives 24 % of the point value on this mesh). Reference: a
+    laterally confined elastic layer carries a lateral stress ν/(1−ν) times its vertical one
+    (0.43 at ν = 0.30, 0.82 at 0.45), which the free edge releases over a boundary layer; exact
+    LU solves, so the difference is the mesh's and the material's, not a solver tolerance."""
+    from warptrack.track.materials import track_materials
+
+    excess = {}
+    preset = refine_preset("coarse", track_z=2)
+    for nu in (0.30, 0.45):
+        base = track_materials()
+        mats = dataclasses.replace(base, ca_mortar=dataclasses.replace(base.ca_mortar, poisson=nu))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = static_wheel_response(preset, slabs=3, load_cases={"wheel": [0.0]}, materials=mats, profile=True)
+        w = r["cases"]["wheel"]
+        p = w["ca_mortar_profile"]
+        bottom = [i for i, z in enumerate(p["z_m"]) if z == p["z_m"][0]]
+        s = [p["stress_kPa"][i] for i in bottom]
+        excess[nu] = max(s[j] - max(s[j - 1], s[j + 1]) for j in range(1, len(s) - 1)) / w["ca_mortar_stress_kPa"]
+    assert excess[0.30] < SPIKE_FRACTION < excess[0.45]

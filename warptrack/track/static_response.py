@@ -29,7 +29,7 @@ RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_disp
 def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | None = None,
                           wheel_load: float | None = None, prony_dt: float = 0.03,
                           temperature_C: float = 20.0, hourglass: str = "enhanced", geometry=None,
-                          options=None) -> dict:
+                          options=None, materials=None, profile: bool = False) -> dict:
     """Static response at the paper's probe (4th fastener of the middle slab) of the half model.
 
     Args:
@@ -43,6 +43,12 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         temperature_C: CA mortar temperature [°C].
         hourglass: the solver's hourglass control (``enhanced``, the runs' default, or ``stiffness``).
         geometry, options: :class:`TrackGeometry`, :class:`TrackOptions` (default half model).
+        materials: :class:`TrackMaterials` (default :func:`track_materials` at ``temperature_C``).
+        profile: also return, per load case, ``ca_mortar_profile``: the one-point σ_zz [kPa]
+            (compression positive) of every CA mortar element in the slice across the track
+            through the probe element (centroid x inside the probe element's x range), with the
+            centroids' ``y_m`` and ``z_m`` [m], sorted by z then y: the lateral stress profile
+            under the probe fastener.
 
     Returns:
         {"elements", "nodes", "dofs", "build_s", "solve_s", "cases": {name: {key: value}}} with the
@@ -76,7 +82,9 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         raise ValueError(f"static_wheel_response: wheel_load = {wheel_load!r} is outside (0, inf) N")
     t0 = time.perf_counter()
     options = options or TrackOptions(half_model=True)
-    model, info = build_track_model(geometry, track_materials(temperature_C), preset, "cpu", options)
+    if materials is None:
+        materials = track_materials(temperature_C)
+    model, info = build_track_model(geometry, materials, preset, "cpu", options)
     probe = paper_probe(model, info, slab=(geometry.slab_count + 1) // 2, fastener=4)
     rail = RailTopLine(x=np.asarray(info.rails[-1].x, float), node=np.asarray(info.rails[-1].nodes))
     N = model.node_count
@@ -140,4 +148,20 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
             "fastener_force_kN": 1e-3 * abs(spring_force(u, probe.vertical_connectors, probe.vertical_springs)),
             "fastener_total_force_kN": 1e-3 * abs(spring_force(u, vertical, vertical_springs)),
         }
+        if profile:
+            out["cases"][name]["ca_mortar_profile"] = _ca_profile(mesh, e, lambda els: -1e-3 * szz(u, els))
     return out
+
+
+def _ca_profile(mesh, probe_element: int, stress_kPa) -> dict:
+    """The CA mortar elements whose centroid x lies in ``probe_element``'s x range, sorted by
+    (z, y) of the centroid: ``y_m``, ``z_m`` [m] and ``stress_kPa(elements)`` [kPa]."""
+    ca = np.asarray(mesh.hex_set("ca_mortar"), dtype=np.int64)
+    corners = mesh.nodes[mesh.hexes[ca]]  # (n, 8, 3)
+    c = corners.mean(axis=1)
+    px = mesh.nodes[mesh.hexes[probe_element]][:, 0]
+    sel = ca[(c[:, 0] >= px.min()) & (c[:, 0] <= px.max())]
+    cs = mesh.nodes[mesh.hexes[sel]].mean(axis=1)
+    order = np.lexsort((cs[:, 1], cs[:, 2]))
+    sel, cs = sel[order], cs[order]
+    return {"y_m": cs[:, 1].tolist(), "z_m": cs[:, 2].tolist(), "stress_kPa": np.asarray(stress_kPa(sel)).tolist()}
