@@ -11,8 +11,9 @@ mesh variant (the names of ``benchmarks/static_convergence.py``: ``PRESET[+GROUP
 and each CA mortar Poisson's ratio (Table 7: 0.45), so that a cell whose stress jumps above both
 neighbours (a one-point element wider than the stress's boundary layer at the slab's free edge)
 can be seen and located. Each record's ``spikes`` lists, per layer of elements through the CA
-mortar's thickness, the cells whose stress exceeds both lateral neighbours' by more than 2 % of
-the probe-point value, with the excess [kPa].
+mortar's thickness, the cells whose stress exceeds both lateral neighbours' by more than
+``OVERSHOOT_FRACTION`` (2 %) of the probe-point value, with the excess [kPa]
+(:func:`warptrack.track.static_response.profile_excess`).
 """
 
 from __future__ import annotations
@@ -27,29 +28,6 @@ sys.path.insert(0, str(Path(__file__).parent))
 from harness import git_commit  # noqa: E402
 from static_convergence import preset_for  # noqa: E402
 
-#: a cell counts as a spike when it exceeds both lateral neighbours by this fraction of the
-#: probe-point stress [-]: the smooth profiles (CA mortar ν = 0.30) have no cell above both
-#: neighbours (largest excess −2.7 % on coarse+track_z), the overshooting ones +10 to +24 %
-SPIKE_FRACTION = 0.02
-
-
-def spikes(profile: dict, reference_kPa: float) -> list[dict]:
-    """Cells of ``profile`` (``y_m``, ``z_m``, ``stress_kPa``) above both lateral neighbours of
-    their own layer by more than SPIKE_FRACTION × ``reference_kPa`` [kPa]."""
-    out = []
-    z = [round(v, 9) for v in profile["z_m"]]
-    for layer in sorted(set(z)):
-        idx = [i for i, v in enumerate(z) if v == layer]
-        s = [profile["stress_kPa"][i] for i in idx]
-        y = [profile["y_m"][i] for i in idx]
-        for j in range(1, len(idx) - 1):
-            excess = s[j] - max(s[j - 1], s[j + 1])
-            if excess > SPIKE_FRACTION * reference_kPa:
-                out.append({"z_m": layer, "y_m": y[j], "stress_kPa": s[j], "excess_kPa": excess,
-                            "neighbours_y_m": [y[j - 1], y[j + 1]]})
-    return out
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--slabs", type=int, default=5)
@@ -62,7 +40,7 @@ def main(argv=None):
 
     wp.config.quiet = True
     from warptrack.track.materials import track_materials
-    from warptrack.track.static_response import static_wheel_response
+    from warptrack.track.static_response import OVERSHOOT_FRACTION, profile_excess, static_wheel_response
 
     records = {}
     for variant in args.variants:
@@ -76,7 +54,7 @@ def main(argv=None):
                                       materials=mats, profile=True)
             w = r["cases"]["wheel"]
             prof = w.pop("ca_mortar_profile")
-            found = spikes(prof, w["ca_mortar_stress_kPa"])
+            found = [c for c in profile_excess(prof) if c["excess_kPa"] > OVERSHOOT_FRACTION * w["ca_mortar_stress_kPa"]]
             key = f"{variant} nu={nu:g}"
             records[key] = {"elements": r["elements"], "poisson": nu, "wheel": w, "profile": prof, "spikes": found}
             print(f"{key:36s} {r['elements']:7d} hex  CA point {w['ca_mortar_stress_kPa']:.3f} kPa  "
@@ -85,7 +63,7 @@ def main(argv=None):
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"benchmark": "ca_profile", "git_commit": git_commit(), "slabs": args.slabs,
-                                        "spike_fraction": SPIKE_FRACTION, "records": records}, indent=1))
+                                        "spike_fraction": OVERSHOOT_FRACTION, "records": records}, indent=1))
 
 
 if __name__ == "__main__":

@@ -126,11 +126,6 @@ def test_ca_profile_is_the_slice_through_the_probe_element():
     assert 0.0 < min(p["y_m"]) and max(p["y_m"]) < 1.2  # centroids inside the 2.4 m slab's half
 
 
-#: a lateral neighbour's excess that marks a one-point cell overshooting the CA mortar's edge
-#: boundary layer: the benchmark's threshold (benchmarks/ca_profile.py), 2 % of the point value
-SPIKE_FRACTION = 0.02
-
-
 def test_ca_pressure_overshoot_grows_with_poisson_ratio():
     """The diagnosis behind the presets' graded lateral cells (README, mesh convergence): with two
     cells through the CA mortar, its σ_zz falls steeply at the slab's free edge, and a one-point
@@ -141,6 +136,7 @@ def test_ca_pressure_overshoot_grows_with_poisson_ratio():
     (0.43 at ν = 0.30, 0.82 at 0.45), which the free edge releases over a boundary layer; exact
     LU solves, so the difference is the mesh's and the material's, not a solver tolerance."""
     from warptrack.track.materials import track_materials
+    from warptrack.track.static_response import OVERSHOOT_FRACTION, profile_excess
 
     excess = {}
     preset = refine_preset("coarse", track_z=2)
@@ -151,8 +147,6 @@ def test_ca_pressure_overshoot_grows_with_poisson_ratio():
             warnings.simplefilter("ignore")
             r = static_wheel_response(preset, slabs=3, load_cases={"wheel": [0.0]}, materials=mats, profile=True)
         w = r["cases"]["wheel"]
-        p = w["ca_mortar_profile"]
-        bottom = [i for i, z in enumerate(p["z_m"]) if z == p["z_m"][0]]
-        s = [p["stress_kPa"][i] for i in bottom]
-        excess[nu] = max(s[j] - max(s[j - 1], s[j + 1]) for j in range(1, len(s) - 1)) / w["ca_mortar_stress_kPa"]
-    assert excess[0.30] < SPIKE_FRACTION < excess[0.45]
+        cells = profile_excess(w["ca_mortar_profile"])
+        excess[nu] = max(c["excess_kPa"] for c in cells) / w["ca_mortar_stress_kPa"]
+    assert excess[0.30] < OVERSHOOT_FRACTION < excess[0.45]

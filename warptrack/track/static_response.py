@@ -157,11 +157,33 @@ def _ca_profile(mesh, probe_element: int, stress_kPa) -> dict:
     """The CA mortar elements whose centroid x lies in ``probe_element``'s x range, sorted by
     (z, y) of the centroid: ``y_m``, ``z_m`` [m] and ``stress_kPa(elements)`` [kPa]."""
     ca = np.asarray(mesh.hex_set("ca_mortar"), dtype=np.int64)
-    corners = mesh.nodes[mesh.hexes[ca]]  # (n, 8, 3)
-    c = corners.mean(axis=1)
+    c = mesh.nodes[mesh.hexes[ca]].mean(axis=1)  # centroids
     px = mesh.nodes[mesh.hexes[probe_element]][:, 0]
-    sel = ca[(c[:, 0] >= px.min()) & (c[:, 0] <= px.max())]
-    cs = mesh.nodes[mesh.hexes[sel]].mean(axis=1)
+    inside = (c[:, 0] >= px.min()) & (c[:, 0] <= px.max())
+    sel, cs = ca[inside], c[inside]
     order = np.lexsort((cs[:, 1], cs[:, 2]))
     sel, cs = sel[order], cs[order]
     return {"y_m": cs[:, 1].tolist(), "z_m": cs[:, 2].tolist(), "stress_kPa": np.asarray(stress_kPa(sel)).tolist()}
+
+
+#: a cell of a CA mortar profile overshoots when it exceeds both lateral neighbours by this
+#: fraction of the probe-point stress [-]: the smooth profiles (CA mortar ν = 0.30) have no cell
+#: above both neighbours (largest excess −2.7 % on coarse+track_z), the overshooting ones +10 to +24 %
+OVERSHOOT_FRACTION = 0.02
+
+
+def profile_excess(profile: dict) -> list[dict]:
+    """Each interior cell of a ``ca_mortar_profile`` (``y_m``, ``z_m``, ``stress_kPa``; sorted by
+    z then y) against its two lateral neighbours in its own layer: ``z_m``, ``y_m``,
+    ``stress_kPa``, ``neighbours_y_m`` and ``excess_kPa`` = its stress minus the larger
+    neighbour's [kPa] (positive: above both)."""
+    out = []
+    z = [round(v, 9) for v in profile["z_m"]]
+    for layer in sorted(set(z)):
+        idx = [i for i, v in enumerate(z) if v == layer]
+        s = [profile["stress_kPa"][i] for i in idx]
+        y = [profile["y_m"][i] for i in idx]
+        for j in range(1, len(idx) - 1):
+            out.append({"z_m": layer, "y_m": y[j], "stress_kPa": s[j], "neighbours_y_m": [y[j - 1], y[j + 1]],
+                        "excess_kPa": s[j] - max(s[j - 1], s[j + 1])})
+    return out
