@@ -22,27 +22,93 @@ millimetre settlement (~1e-11 m) into tens of newtons. The force is written
 per spring by :func:`eval_spring_force` and gathered per node, in a fixed order, by
 :func:`scatter_spring_force`, so the result does not depend on thread scheduling.
 
-Both kernels are tiled (launch with ``wp.launch_tiled``, one block per spring or per touched
+The tiled kernels (launch with ``wp.launch_tiled``, one block per spring or per touched
 node): lane l of a block takes entries l, l + B, l + 2B, … (B = ``wp.block_dim()``) and the block
 sums its lanes with ``wp.tile_sum``. A spring's 30 or 60 entries are then loaded side by side
 instead of one after another in one thread, whose chain of dependent loads was what the loop
 cost on a GPU (benchmarks/NOTES.md §14). On the CPU a block has one lane, which sums every entry
 in order, as a one-thread-per-spring loop does; on CUDA the tree sum's order is fixed by the
 block, so results are reproducible run to run there too.
+
+A spring or touched node of few entries (the base–subgrade tie: 2 to 5 entries; the node it
+holds: 3) would leave most of a block's 32 lanes idle, so :func:`eval_short_spring_force` and
+:func:`scatter_short_spring_force` take those one thread each; which ones is the host's launch
+plan (``spring_ids`` / ``touched_ids``, warptrack/solver.py ``SpringPlan``).
 """
 
 import warp as wp
 
-#: Lanes per block of both kernels: a warp. A fastener's spring has 30 (full width) to 60 entries,
-#: a touched node 6 or 12 (paper preset), so one warp loads them in one or two rounds. It is also
-#: the module's compiled block size (the tiles' shape), so that a launch does not compile again.
+#: Lanes per block of the tiled kernels: a warp. A fastener's spring has 30 (full width) to 60
+#: entries, a touched node 6 or 12 (paper preset), so one warp loads them in one or two rounds. It
+#: is also the module's compiled block size (the tiles' shape), so that a launch does not compile
+#: again; the one-thread kernels launch with it too (32 springs or nodes per block).
 SPRING_BLOCK_DIM = 32
 
 wp.set_module_options({"enable_backward": False, "block_dim": SPRING_BLOCK_DIM})
 
 
+@wp.func
+def spring_rows(
+    s: int,
+    lane: int,
+    lanes: int,
+    spring_start: wp.array(dtype=wp.int32),
+    spring_node: wp.array(dtype=wp.int32),
+    spring_coeff: wp.array(dtype=wp.vec3),
+    node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    u_0: wp.vec3,
+    lo_0: wp.vec3,
+):
+    """This lane's share (entries lane, lane + lanes, …) of spring s's Σ g·(u − u_0) [m] and
+    Σ g·v [m/s], in entry order (module docstring: d relative to the first node)."""
+    with_lo = node_u_lo.shape[0] > 0
+    d = float(0.0)
+    r = float(0.0)
+    for e in range(spring_start[s] + lane, spring_start[s + 1], lanes):
+        g = spring_coeff[e]
+        n = spring_node[e]
+        du = node_u[n] - u_0
+        if with_lo:
+            du += node_u_lo[n] - lo_0
+        d += wp.dot(g, du)
+        r += wp.dot(g, node_v[n])
+    return wp.vec2(d, r)
+
+
+@wp.func
+def spring_write(
+    s: int,
+    d: float,
+    r: float,
+    spring_stiffness: wp.array(dtype=float),
+    spring_damping: wp.array(dtype=float),
+    spring_energy_in: wp.array(dtype=wp.vec2d),
+    spring_rate_in: wp.array(dtype=float),
+    dt: float,
+    damping_on: int,
+    spring_force_out: wp.array(dtype=float),
+    spring_energy_out: wp.array(dtype=wp.vec2d),
+    spring_rate_out: wp.array(dtype=float),
+):
+    """Spring s's force F = k d + c ḋ [N or N·m] from its d [m] and ḋ = r [m/s], and its energy
+    (stored at u_n, accumulated dashpot dissipation) [J]. The dashpot force c ḋ_{n−1/2} works on
+    Δd_n = (ḋ_{n−1/2} + ḋ_{n+1/2}) Δt / 2, so half is booked now and half at the next step from the
+    rate kept in ``spring_rate`` (as for the two-node connectors)."""
+    c = spring_damping[s] * float(damping_on)
+    fk = spring_stiffness[s] * d
+    spring_force_out[s] = fk + c * r
+    if spring_energy_out.shape[0] > 0:
+        diss = spring_energy_in[s][1] + wp.float64(0.5 * c * r * (r + spring_rate_in[s]) * dt)
+        spring_rate_out[s] = r
+        spring_energy_out[s] = wp.vec2d(wp.float64(0.5 * fk * d), diss)
+
+
 @wp.kernel
 def eval_spring_force(
+    # Launch plan:
+    spring_ids: wp.array(dtype=wp.int32),
     # Model:
     spring_start: wp.array(dtype=wp.int32),
     spring_node: wp.array(dtype=wp.int32),
@@ -64,44 +130,88 @@ def eval_spring_force(
     spring_energy_out: wp.array(dtype=wp.vec2d),
     spring_rate_out: wp.array(dtype=float),
 ):
-    """Force F_s [N or N·m] of one spring into ``spring_force_out``; ``spring_energy`` = (stored
-    energy at u_n, accumulated dashpot dissipation) [J]. The dashpot force c ḋ_{n−1/2} works on
-    Δd_n = (ḋ_{n−1/2} + ḋ_{n+1/2}) Δt / 2, so half is booked now and half at the next step from the
-    rate kept in ``spring_rate`` (as for the two-node connectors). ``node_u_lo``: the
-    displacement's float32 remainder, or empty (module docstring: d relative to the first node).
-    Tiled: one block per spring, its lane 0 writes."""
-    s, lane = wp.tid()
-    with_lo = node_u_lo.shape[0] > 0
+    """Force F_s [N or N·m] of spring ``spring_ids[b]`` into ``spring_force_out`` and its energy
+    (:func:`spring_write`). ``node_u_lo``: the displacement's float32 remainder, or empty.
+    Tiled: one block per spring, its lanes share the entries, lane 0 writes."""
+    b, lane = wp.tid()
+    s = spring_ids[b]
     n0 = spring_node[spring_start[s]]
     u_0 = node_u[n0]
     lo_0 = wp.vec3(0.0)
-    if with_lo:
+    if node_u_lo.shape[0] > 0:
         lo_0 = node_u_lo[n0]
-    d = float(0.0)
-    r = float(0.0)
-    for e in range(spring_start[s] + lane, spring_start[s + 1], wp.block_dim()):
-        g = spring_coeff[e]
-        n = spring_node[e]
-        du = node_u[n] - u_0
-        if with_lo:
-            du += node_u_lo[n] - lo_0
-        d += wp.dot(g, du)
-        r += wp.dot(g, node_v[n])
-    d = wp.tile_sum(wp.tile(d))[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0)
-    r = wp.tile_sum(wp.tile(r))[0]
-    if lane != 0:
-        return
-    c = spring_damping[s] * float(damping_on)
-    fk = spring_stiffness[s] * d
-    spring_force_out[s] = fk + c * r
-    if spring_energy_out.shape[0] > 0:
-        diss = spring_energy_in[s][1] + wp.float64(0.5 * c * r * (r + spring_rate_in[s]) * dt)
-        spring_rate_out[s] = r
-        spring_energy_out[s] = wp.vec2d(wp.float64(0.5 * fk * d), diss)
+    dr = spring_rows(s, lane, wp.block_dim(), spring_start, spring_node, spring_coeff, node_u, node_u_lo,
+                     node_v, u_0, lo_0)
+    d = wp.tile_sum(wp.tile(dr[0]))[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0)
+    r = wp.tile_sum(wp.tile(dr[1]))[0]
+    if lane == 0:
+        spring_write(s, d, r, spring_stiffness, spring_damping, spring_energy_in, spring_rate_in, dt,
+                     damping_on, spring_force_out, spring_energy_out, spring_rate_out)
+
+
+@wp.kernel
+def eval_short_spring_force(
+    # Launch plan:
+    spring_ids: wp.array(dtype=wp.int32),
+    # Model:
+    spring_start: wp.array(dtype=wp.int32),
+    spring_node: wp.array(dtype=wp.int32),
+    spring_coeff: wp.array(dtype=wp.vec3),
+    spring_coeff_sum: wp.array(dtype=wp.vec3),
+    spring_stiffness: wp.array(dtype=float),
+    spring_damping: wp.array(dtype=float),
+    # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    spring_energy_in: wp.array(dtype=wp.vec2d),
+    spring_rate_in: wp.array(dtype=float),
+    # Step scalars:
+    dt: float,
+    damping_on: int,
+    # State out:
+    spring_force_out: wp.array(dtype=float),
+    spring_energy_out: wp.array(dtype=wp.vec2d),
+    spring_rate_out: wp.array(dtype=float),
+):
+    """As :func:`eval_spring_force`, one thread per spring (for springs of few entries, the
+    base–subgrade ties: a block of 32 lanes would leave most idle). It sums the entries in the
+    order one lane of the tiled kernel does, so on the CPU the two give the same bits."""
+    s = spring_ids[wp.tid()]
+    n0 = spring_node[spring_start[s]]
+    u_0 = node_u[n0]
+    lo_0 = wp.vec3(0.0)
+    if node_u_lo.shape[0] > 0:
+        lo_0 = node_u_lo[n0]
+    dr = spring_rows(s, 0, 1, spring_start, spring_node, spring_coeff, node_u, node_u_lo, node_v, u_0, lo_0)
+    spring_write(s, dr[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0), dr[1], spring_stiffness, spring_damping,
+                 spring_energy_in, spring_rate_in, dt, damping_on, spring_force_out, spring_energy_out,
+                 spring_rate_out)
+
+
+@wp.func
+def touched_force(
+    t: int,
+    lane: int,
+    lanes: int,
+    spring_touched_start: wp.array(dtype=wp.int32),
+    spring_touched_entry: wp.array(dtype=wp.int32),
+    spring_entry_row: wp.array(dtype=wp.int32),
+    spring_coeff: wp.array(dtype=wp.vec3),
+    spring_force: wp.array(dtype=float),
+):
+    """This lane's share of −Σ F_s g_e [N] over the entries on touched node t, in entry order."""
+    f = wp.vec3(0.0)
+    for k in range(spring_touched_start[t] + lane, spring_touched_start[t + 1], lanes):
+        e = spring_touched_entry[k]
+        f -= spring_force[spring_entry_row[e]] * spring_coeff[e]
+    return f
 
 
 @wp.kernel
 def scatter_spring_force(
+    # Launch plan:
+    touched_ids: wp.array(dtype=wp.int32),
     # Model:
     spring_touched_node: wp.array(dtype=wp.int32),
     spring_touched_start: wp.array(dtype=wp.int32),
@@ -113,15 +223,37 @@ def scatter_spring_force(
     # State out:
     node_f: wp.array(dtype=wp.vec3),
 ):
-    """Add −Σ F_s g_e over the entries e on one node to ``node_f`` [N]. Each block owns one node
-    that a spring touches, its lanes take the node's entries and their sum has a fixed order (no
-    atomics); lane 0 writes."""
-    t, lane = wp.tid()
-    f = wp.vec3(0.0)
-    for k in range(spring_touched_start[t] + lane, spring_touched_start[t + 1], wp.block_dim()):
-        e = spring_touched_entry[k]
-        f -= spring_force[spring_entry_row[e]] * spring_coeff[e]
+    """Add −Σ F_s g_e over the entries e on touched node ``touched_ids[b]`` to ``node_f`` [N].
+    Each block owns one node, its lanes take the node's entries and their sum has a fixed order
+    (no atomics); lane 0 writes."""
+    b, lane = wp.tid()
+    t = touched_ids[b]
+    f = touched_force(t, lane, wp.block_dim(), spring_touched_start, spring_touched_entry, spring_entry_row,
+                      spring_coeff, spring_force)
     f = wp.tile_sum(wp.tile(f, preserve_type=True))[0]
     if lane == 0:
         n = spring_touched_node[t]
         node_f[n] = node_f[n] + f
+
+
+@wp.kernel
+def scatter_short_spring_force(
+    # Launch plan:
+    touched_ids: wp.array(dtype=wp.int32),
+    # Model:
+    spring_touched_node: wp.array(dtype=wp.int32),
+    spring_touched_start: wp.array(dtype=wp.int32),
+    spring_touched_entry: wp.array(dtype=wp.int32),
+    spring_entry_row: wp.array(dtype=wp.int32),
+    spring_coeff: wp.array(dtype=wp.vec3),
+    # State in:
+    spring_force: wp.array(dtype=float),
+    # State out:
+    node_f: wp.array(dtype=wp.vec3),
+):
+    """As :func:`scatter_spring_force`, one thread per touched node (nodes of few entries)."""
+    t = touched_ids[wp.tid()]
+    f = touched_force(t, 0, 1, spring_touched_start, spring_touched_entry, spring_entry_row, spring_coeff,
+                      spring_force)
+    n = spring_touched_node[t]
+    node_f[n] = node_f[n] + f

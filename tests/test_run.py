@@ -104,22 +104,26 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     compute the same numbers as one stream, with and without CUDA graphs, up to the run-to-run
     rounding of a GPU (measured here by repeating the one-stream run). The preload is the host's
     exact solve (``run.preload_method = direct``), so that the device CG's varying float32 dot
-    products do not add to that noise. On the CPU a step has one stream whatever the setting
-    (``streams_used`` = 1), and the run is bit for bit the default one."""
+    products do not add to that noise. The same holds for ``solver.short_spring_entries`` (the
+    ties one thread per spring and per node instead of one block each: a different float32 sum
+    order on CUDA). On the CPU a step has one stream whatever the setting (``streams_used`` = 1)
+    and a block one lane, so the runs are bit for bit the default one."""
     if not wp.get_device(device).is_cuda:
-        out = tmp_path / "cpu3"
-        assert main(["run", "--out", str(out), *SMALL, "--set", "solver.streams=3"]) == 0
-        assert json.loads((out / "summary.json").read_text())["streams_used"] == 1
-        np.testing.assert_array_equal(np.load(out / "histories.npz")["data"],
-                                      np.load(run_dir / "histories.npz")["data"])
+        for label, extra in [("cpu3", "solver.streams=3"), ("cpu_short", "solver.short_spring_entries=8")]:
+            out = tmp_path / label
+            assert main(["run", "--out", str(out), *SMALL, "--set", extra]) == 0
+            assert json.loads((out / "summary.json").read_text())["streams_used"] == 1
+            np.testing.assert_array_equal(np.load(out / "histories.npz")["data"],
+                                          np.load(run_dir / "histories.npz")["data"])
         return
     runs = {}
-    for label, streams, graph in [("ref", 1, True), ("repeat", 1, True), ("2", 2, True), ("3", 3, True),
-                                  ("3 eager", 3, False)]:
+    for label, streams, graph, short in [("ref", 1, True, 0), ("repeat", 1, True, 0), ("2", 2, True, 0),
+                                         ("3", 3, True, 0), ("3 eager", 3, False, 0), ("2 short", 2, True, 8)]:
         out = tmp_path / label.replace(" ", "_")
         assert main(["run", "--out", str(out), *SMALL, "--set", f"run.device={device}",
                      "--set", "run.preload_method=direct", "--set", f"solver.streams={streams}",
-                     "--set", f"run.cuda_graph={str(graph).lower()}"]) == 0
+                     "--set", f"run.cuda_graph={str(graph).lower()}",
+                     "--set", f"solver.short_spring_entries={short}"]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["streams_used"] == streams
         histories = np.load(out / "histories.npz")
@@ -157,6 +161,7 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
     (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
     (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
+    (["--set", "solver.short_spring_entries=33"], ["solver.short_spring_entries", "0..32"]),
     (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),
     (["--set", "mesh.lateral_division=0"], ["mesh.lateral_division", "[1, 64]"]),
     (["--set", "mesh.lateral_grading=0.5"], ["mesh.lateral_grading", "(1, 5]"]),

@@ -16,7 +16,8 @@ import warp as wp
 from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
 from warptrack.model import Control
-from warptrack.solver import ExplicitSolver, eval_spring_forces, scatter_spring_forces
+from warptrack.solver import (SHORT_SPRING_ENTRIES_MAX, ExplicitSolver, SolverConfig, eval_spring_forces,
+                              scatter_spring_forces, spring_plan)
 from warptrack.springs import coupling_rows, rectangle_weights, spring_matrix
 from warptrack.static import assemble_stiffness
 
@@ -36,8 +37,9 @@ SHORTENING_MIN = 5e-3
 QUADTREE_TOL = 5e-3
 
 
-def _block(device, soft=False):
-    """A 3 × 2 × 1 block with three springs across it (random coefficients, seeded)."""
+def _block(device, soft=False, long_spring=False):
+    """A 3 × 2 × 1 block with three springs across it (random coefficients, seeded); with
+    ``long_spring`` a fourth of 20 entries (the others have 5)."""
     b = ModelBuilder()
     E = 1.0 if soft else 2e7  # soft: the elements carry (almost) nothing, the springs everything
     b.add_material(Material(name="m", density=1000.0, youngs_modulus=E, poisson=0.3))
@@ -47,6 +49,8 @@ def _block(device, soft=False):
     for k in range(3):
         nodes = rng.choice(n, size=5, replace=False)
         b.add_spring(nodes, rng.normal(size=(5, 3)), stiffness=1e6 * (k + 1), damping=50.0 * k)
+    if long_spring:
+        b.add_spring(rng.choice(n, size=20, replace=False), rng.normal(size=(20, 3)), stiffness=3e6, damping=20.0)
     return b.finalize(device)
 
 
@@ -191,3 +195,47 @@ def test_add_spring_rejects_bad_input():
         b.add_spring([0, 1], [(0, 0, 1), (0, 0, -1)], stiffness=-1.0)
     with pytest.raises(ValueError, match="not all zero"):
         b.add_spring([0, 1], [(0, 0, 0), (0, 0, 0)], stiffness=1.0)
+
+
+@pytest.mark.parametrize("short", [2, 5, 8, SHORT_SPRING_ENTRIES_MAX])
+def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
+    """``SolverConfig.short_spring_entries``: the springs and touched nodes of at most that many
+    entries go to the one-thread kernels, the rest to the tiled ones (every one exactly once), and
+    the forces, rates and energies are the all-tiled plan's. On the CPU a block has one lane that
+    sums in entry order, as the thread does: the same bits. On CUDA the block's tree sum rounds
+    differently: FLOAT32_FORCE_TOL (float32 sums of ~20 products)."""
+    model = _block(device, long_spring=True)
+    counts = np.diff(model.host["springs"]["start"])
+    per_node = np.diff(model.spring_touched_start.numpy())
+    plan = ExplicitSolver(model, SolverConfig(short_spring_entries=short)).spring_plan
+    for tiled, thread, n in [(plan.tiled_springs, plan.short_springs, counts),
+                             (plan.tiled_touched, plan.short_touched, per_node)]:
+        t, h = tiled.numpy(), thread.numpy()
+        np.testing.assert_array_equal(np.sort(np.concatenate([t, h])), np.arange(len(n)))
+        assert np.all(n[h] <= short) and np.all(n[t] > short)
+    assert len(plan.short_springs.numpy()) == (0 if short < 5 else 3 if short < 20 else 4)  # 5, 5, 5, 20 entries
+    rng = np.random.default_rng(3)
+    s = model.state()
+    s.node_u.assign((rng.normal(size=(model.node_count, 3)) * 1e-4).astype(np.float32))
+    s.node_v.assign((rng.normal(size=(model.node_count, 3)) * 1e-2).astype(np.float32))
+    s.spring_rate.assign(rng.normal(size=model.spring_count).astype(np.float32))
+    results = []
+    for p in (spring_plan(model, 0), plan):
+        out = model.state()
+        f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
+        eval_spring_forces(model, s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
+                           out.spring_energy, out.spring_rate, plan=p)
+        scatter_spring_forces(model, out.spring_force, f, plan=p)
+        results.append([out.spring_force.numpy(), out.spring_rate.numpy(), out.spring_energy.numpy(), f.numpy()])
+    for ref, got in zip(*results):
+        if wp.get_device(device).is_cuda:
+            np.testing.assert_allclose(got, ref, rtol=0, atol=FLOAT32_FORCE_TOL * np.abs(ref).max())
+        else:
+            np.testing.assert_array_equal(got, ref)
+
+
+def test_short_spring_entries_is_checked():
+    with pytest.raises(ValueError, match=r"short_spring_entries = 33 is not an integer in \[0, 32\]"):
+        SolverConfig(short_spring_entries=33)
+    with pytest.raises(ValueError, match="short_spring_entries"):
+        SolverConfig(short_spring_entries=-1)

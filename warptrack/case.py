@@ -55,6 +55,9 @@ class Case:
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
         streams: CUDA streams of a step, 1 to 3 (default 2: the node forces beside the element
             kernels; the same numbers as 1); ``SolverConfig.streams``.
+        short_spring_entries: springs (and touched nodes) of at most this many entries run one
+            thread each, the rest one 32-lane block each (0: all on blocks; a speed setting);
+            ``SolverConfig.short_spring_entries``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
@@ -96,6 +99,7 @@ class Case:
     safety_factor: float = 0.9
     force_assembly: str = "gather"
     streams: int = 2
+    short_spring_entries: int = 0
     preload_method: str = "auto"
     device: str = "cpu"
     record_every: int = 10
@@ -110,7 +114,7 @@ class Case:
     def __post_init__(self):
         # the allowed values come from the modules that define them (imported here: loading a
         # case file should not need them at import time)
-        from .solver import FORCE_ASSEMBLY_MODES, HOURGLASS_MODES, STREAM_COUNTS
+        from .solver import FORCE_ASSEMBLY_MODES, HOURGLASS_MODES, SHORT_SPRING_ENTRIES_MAX, STREAM_COUNTS
         from .track.mesh import PRESETS
         from .track.model import FASTENER_MODELS
 
@@ -147,6 +151,8 @@ class Case:
         one_of("run.preload_method", self.preload_method, ("auto", "cg", "host", "direct"))
         one_of("solver.force_assembly", self.force_assembly, FORCE_ASSEMBLY_MODES)
         one_of("solver.streams", self.streams, STREAM_COUNTS)
+        if self.short_spring_entries not in range(0, SHORT_SPRING_ENTRIES_MAX + 1):
+            bad("solver.short_spring_entries", self.short_spring_entries, f"integers 0..{SHORT_SPRING_ENTRIES_MAX}")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:
@@ -220,6 +226,7 @@ _KEYS = [
     ("solver", "safety_factor", "safety_factor", _ident, float),
     ("solver", "force_assembly", "force_assembly", _ident, str),
     ("solver", "streams", "streams", _ident, int),
+    ("solver", "short_spring_entries", "short_spring_entries", _ident, int),
 ]
 
 

@@ -139,7 +139,8 @@ def build_scenario(case: Case) -> Scenario:
     vehicle = VehicleCoupling.attach(model, params, rails, profiles, speed=0.0, x_lead=x_lead_start,
                                      patch_length=patch)
     solver = ExplicitSolver(model, SolverConfig(hourglass=case.hourglass, safety_factor=case.safety_factor,
-                                                 force_assembly=case.force_assembly, streams=case.streams))
+                                                 force_assembly=case.force_assembly, streams=case.streams,
+                                                 short_spring_entries=case.short_spring_entries))
     control = Control(gravity=(0.0, 0.0, -GRAVITY))
 
     profile = ca_mortar_profile(model, info, slab=probe_slab)

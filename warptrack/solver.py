@@ -40,6 +40,10 @@ FORCE_ASSEMBLY_MODES = ("gather", "atomic")
 #: Allowed :attr:`SolverConfig.streams`.
 STREAM_COUNTS = (1, 2, 3)
 
+#: Largest :attr:`SolverConfig.short_spring_entries`: beyond a block's 32 lanes a serial thread
+#: can only be slower.
+SHORT_SPRING_ENTRIES_MAX = k_springs.SPRING_BLOCK_DIM
+
 
 @dataclass(frozen=True, kw_only=True)
 class SolverConfig:
@@ -68,6 +72,11 @@ class SolverConfig:
             results are the same numbers whatever the count. Effective only on CUDA with the
             ``"gather"`` assembly (:attr:`ExplicitSolver.streams_used`): the CPU has one stream, and
             atomic assembly adds the element forces to the same nodal buffer as the node forces.
+        short_spring_entries: multi-point springs (and the nodes they touch) with at most this
+            many entries are evaluated one thread each, the others one 32-lane block each
+            (kernels/springs.py) [-], 0 to :data:`SHORT_SPRING_ENTRIES_MAX`; 0: every one on a
+            block. A speed setting: on the CPU both kinds sum the entries in the same order and
+            give the same bits; on CUDA the block's tree sum rounds differently (float32).
     """
 
     hourglass: str = "stiffness"
@@ -77,6 +86,7 @@ class SolverConfig:
     element_block_dim: int = ELEMENT_BLOCK_DIM
     force_assembly: str = "gather"
     streams: int = 2
+    short_spring_entries: int = 0
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -94,6 +104,9 @@ class SolverConfig:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
         if not (isinstance(self.streams, int) and self.streams in STREAM_COUNTS):
             raise ValueError(f"streams = {self.streams!r} is not an integer in [{min(STREAM_COUNTS)}, {max(STREAM_COUNTS)}]")
+        n = self.short_spring_entries
+        if not (isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= SHORT_SPRING_ENTRIES_MAX):
+            raise ValueError(f"short_spring_entries = {n!r} is not an integer in [0, {SHORT_SPRING_ENTRIES_MAX}]")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -170,44 +183,76 @@ def eval_connector_forces(model: Model, node_u, node_v, energy_in, dt, damping_o
     )
 
 
+@dataclass(frozen=True)
+class SpringPlan:
+    """Which multi-point springs and touched nodes the tiled kernels take (one 32-lane block
+    each) and which the one-thread kernels take (:attr:`SolverConfig.short_spring_entries`):
+    int32 index arrays on the model's device, built once (:func:`spring_plan`)."""
+
+    tiled_springs: wp.array
+    short_springs: wp.array
+    tiled_touched: wp.array
+    short_touched: wp.array
+
+
+def spring_plan(model: Model, short_entries: int = 0) -> SpringPlan:
+    """The launch plan of the model's springs: those with at most ``short_entries`` entries
+    (and the touched nodes with at most that many) one thread each, the rest tiled."""
+    sp = model.host["springs"]
+    per_spring = np.diff(sp["start"])
+    per_node = np.diff(model.spring_touched_start.numpy()) if model.spring_count else np.zeros(0, dtype=np.int64)
+
+    def ids(mask):
+        return wp.array(np.flatnonzero(mask).astype(np.int32), dtype=wp.int32, device=model.device)
+
+    return SpringPlan(ids(per_spring > short_entries), ids(per_spring <= short_entries),
+                      ids(per_node > short_entries), ids(per_node <= short_entries))
+
+
 def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
-                       energy_out, rate_out, node_u_lo=None):
+                       energy_out, rate_out, node_u_lo=None, plan: SpringPlan | None = None):
     """Force of every multi-point spring into ``force_out`` [N or N·m] (State.spring_force);
     ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account;
-    ``node_u_lo`` the displacement's float32 remainder (State.node_u_lo) or None. One block of
-    ``SPRING_BLOCK_DIM`` lanes per spring (kernels/springs.py)."""
+    ``node_u_lo`` the displacement's float32 remainder (State.node_u_lo) or None. ``plan``: which
+    springs one ``SPRING_BLOCK_DIM``-lane block each and which one thread each (kernels/springs.py);
+    None: all tiled (built here, so a step passes the solver's)."""
     if model.spring_count == 0:
         return
-    wp.launch_tiled(
-        k_springs.eval_spring_force,
-        dim=[model.spring_count],
-        block_dim=k_springs.SPRING_BLOCK_DIM,
-        inputs=[
-            model.spring_start, model.spring_node, model.spring_coeff, model.spring_coeff_sum,
-            model.spring_stiffness, model.spring_damping, node_u,
-            _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo, node_v, energy_in, rate_in,
-            float(dt), int(damping_on),
-        ],
-        outputs=[force_out, energy_out, rate_out],
-        device=model.device,
-    )
+    plan = spring_plan(model) if plan is None else plan
+    args = [
+        model.spring_start, model.spring_node, model.spring_coeff, model.spring_coeff_sum,
+        model.spring_stiffness, model.spring_damping, node_u,
+        _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo, node_v, energy_in, rate_in,
+        float(dt), int(damping_on),
+    ]
+    if plan.tiled_springs.shape[0]:
+        wp.launch_tiled(k_springs.eval_spring_force, dim=[plan.tiled_springs.shape[0]],
+                        block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.tiled_springs, *args],
+                        outputs=[force_out, energy_out, rate_out], device=model.device)
+    if plan.short_springs.shape[0]:
+        wp.launch(k_springs.eval_short_spring_force, dim=plan.short_springs.shape[0],
+                  block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.short_springs, *args],
+                  outputs=[force_out, energy_out, rate_out], device=model.device)
 
 
-def scatter_spring_forces(model: Model, spring_force, node_f):
-    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (one block per touched node)."""
+def scatter_spring_forces(model: Model, spring_force, node_f, plan: SpringPlan | None = None):
+    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (per touched node: one block
+    or one thread, as ``plan`` says; None: all tiled)."""
     if model.spring_count == 0:
         return
-    wp.launch_tiled(
-        k_springs.scatter_spring_force,
-        dim=[model.spring_touched_count],
-        block_dim=k_springs.SPRING_BLOCK_DIM,
-        inputs=[
-            model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
-            model.spring_entry_row, model.spring_coeff, spring_force,
-        ],
-        outputs=[node_f],
-        device=model.device,
-    )
+    plan = spring_plan(model) if plan is None else plan
+    args = [
+        model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
+        model.spring_entry_row, model.spring_coeff, spring_force,
+    ]
+    if plan.tiled_touched.shape[0]:
+        wp.launch_tiled(k_springs.scatter_spring_force, dim=[plan.tiled_touched.shape[0]],
+                        block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.tiled_touched, *args],
+                        outputs=[node_f], device=model.device)
+    if plan.short_touched.shape[0]:
+        wp.launch(k_springs.scatter_short_spring_force, dim=plan.short_touched.shape[0],
+                  block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.short_touched, *args],
+                  outputs=[node_f], device=model.device)
 
 
 def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f,
@@ -396,6 +441,7 @@ class ExplicitSolver:
         self._empty_vec3 = _empty(model, 0, wp.vec3)
         self._empty_float = _empty(model, 0, float)
         self._spring_force = wp.zeros(model.spring_count, dtype=float, device=d)  # static solves' scratch
+        self.spring_plan = spring_plan(model, self.config.short_spring_entries)
         self._zero_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._scratch_prony = wp.zeros(model.prony_history_count, dtype=k_hex8.vec6, device=d)
         self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
@@ -488,8 +534,8 @@ class ExplicitSolver:
                               state_in.connector_dv, state_out.connector_dv)
         eval_spring_forces(model, state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate,
                            dt, 1, state_out.spring_force, state_out.spring_energy, state_out.spring_rate,
-                           node_u_lo=state_in.node_u_lo)
-        scatter_spring_forces(model, state_out.spring_force, self.node_f)
+                           node_u_lo=state_in.node_u_lo, plan=self.spring_plan)
+        scatter_spring_forces(model, state_out.spring_force, self.node_f, plan=self.spring_plan)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
                               state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
@@ -570,8 +616,8 @@ class ExplicitSolver:
                          self._empty_vec6, out, node_u_lo=u_lo)
         eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
         eval_spring_forces(model, u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force,
-                           self._empty_vec2d, self._empty_float, node_u_lo=u_lo)
-        scatter_spring_forces(model, self._spring_force, out)
+                           self._empty_vec2d, self._empty_float, node_u_lo=u_lo, plan=self.spring_plan)
+        scatter_spring_forces(model, self._spring_force, out, plan=self.spring_plan)
         eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
 
     def solve_static(self, state_in: State, state_out: State, control: Control, dt: float = math.inf,
