@@ -23,8 +23,9 @@
 #           refine_preset(fine, every group 2); half model, ~3.0M hexahedra) with mesh.subgrade_grading = $GRADING: the fourth level of
 #           the convergence study (cap $FINE2_CAP s, default 520)
 #   paper_streams3  the paper's case with solver.streams = 3 (timing)
-#   paper_short  the paper's case with solver.short_spring_entries = $SHORT (default 8: the ties
-#           one thread per spring and per node; timing against "paper")
+#   paper_short  the paper's case with solver.short_spring_entries = each of $SHORTS (default
+#           "8 18": 8 takes the ties one thread per spring and the nodes of up to 8 entries one
+#           thread each, 18 also the nodes of 9 to 18 entries; timing against "paper")
 #   paper_previous  the paper's case on the presets before 326ff1c (one cell through the CA mortar
 #           and the subgrade surface, three through the body): the timing baseline on the same machine
 #   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz (a call returns at most 8 files)
@@ -55,7 +56,9 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
     paper) run_case paper_full 90 --width full ;;  # its plots are kept with the run (keep)
-    paper_short) run_case paper_full_short 90 --width full --set solver.short_spring_entries=${SHORT:-8} ;;
+    paper_short) for n in ${SHORTS:-8 18}; do
+           run_case paper_full_short$n 90 --width full --set solver.short_spring_entries=$n
+         done ;;
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
     paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
              --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
