@@ -11,7 +11,8 @@
 #   fine    the fine preset (half model) for mesh convergence
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
 #   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
-#   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py)
+#   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py;
+#           $PROFILE_WIDTHS), at each solver.short_spring_entries of $PROFILE_SHORTS (default 0)
 #   paper_atomic  the paper's case with solver.force_assembly = "atomic"
 #   graded  coarse, paper and fine presets (half model) with mesh.subgrade_grading = $GRADING
 #           (default 1.3), for the mesh convergence of issue 6 (presets: $GRADED_PRESETS)
@@ -88,10 +89,11 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     studies) STUDY_BUDGET_S=$(( $(left) - 10 - ${RESERVE_S:-0} )) bash benchmarks/gpu_studies.sh ;;
     blocks) timeout "$(cap 200)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
              --materials elastic prony --block-dims ${BLOCK_DIMS:-64 128 256} --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;
-    profile) for w in ${PROFILE_WIDTHS:-half full}; do
+    profile) for w in ${PROFILE_WIDTHS:-half full}; do for n in ${PROFILE_SHORTS:-0}; do
            timeout "$(cap 120)" python3 benchmarks/profile_paper.py --device cuda:0 --width $w \
-             --out $OUT/profile_paper_${w}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
-         done ;;
+             --set solver.short_spring_entries=$n \
+             --out $OUT/profile_paper_${w}_short${n}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
+         done; done ;;
     ncu) for m in elastic prony; do
            timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \
              --set full python3 benchmarks/profile_kernels.py --device cuda:0 --size 1000000 --material $m \
