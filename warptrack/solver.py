@@ -200,7 +200,7 @@ def spring_plan(model: Model, short_entries: int = 0) -> SpringPlan:
     (and the touched nodes with at most that many) one thread each, the rest tiled."""
     sp = model.host["springs"]
     per_spring = np.diff(sp["start"])
-    per_node = np.diff(model.spring_touched_start.numpy()) if model.spring_count else np.zeros(0, dtype=np.int64)
+    per_node = np.unique(sp["node"], return_counts=True)[1]  # the builder's touched-node order
 
     def ids(mask):
         return wp.array(np.flatnonzero(mask).astype(np.int32), dtype=wp.int32, device=model.device)
