@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 import pytest
 
+from warptrack.track.materials import track_materials
 from warptrack.track.mesh import PRESETS, refine_preset
 from warptrack.track.static_response import static_wheel_response
 
@@ -105,6 +106,8 @@ def test_static_wheel_response_rejects_bad_input():
         static_wheel_response("coarse", slabs=3, prony_dt=0.0)
     with pytest.raises(ValueError, match="wheel_load"):
         static_wheel_response("coarse", slabs=3, wheel_load=-1.0)
+    with pytest.raises(ValueError, match="temperature_C or materials, not both"):
+        static_wheel_response("coarse", slabs=3, temperature_C=0.0, materials=track_materials())
 
 
 def test_ca_profile_is_the_slice_through_the_probe_element():
@@ -135,7 +138,6 @@ def test_ca_pressure_overshoot_grows_with_poisson_ratio():
     laterally confined elastic layer carries a lateral stress ν/(1−ν) times its vertical one
     (0.43 at ν = 0.30, 0.82 at 0.45), which the free edge releases over a boundary layer; exact
     LU solves, so the difference is the mesh's and the material's, not a solver tolerance."""
-    from warptrack.track.materials import track_materials
     from warptrack.track.static_response import OVERSHOOT_FRACTION, profile_excess
 
     excess = {}

@@ -28,7 +28,7 @@ RESPONSE_KEYS = ("rail_displacement_mm", "rail_head_displacement_mm", "slab_disp
 
 def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | None = None,
                           wheel_load: float | None = None, prony_dt: float = 0.03,
-                          temperature_C: float = 20.0, hourglass: str = "enhanced", geometry=None,
+                          temperature_C: float | None = None, hourglass: str = "enhanced", geometry=None,
                           options=None, materials=None, profile: bool = False) -> dict:
     """Static response at the paper's probe (4th fastener of the middle slab) of the half model.
 
@@ -40,10 +40,12 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
             one over the probe, the other one wheelbase further).
         wheel_load: load per wheel [N]; default the paper vehicle's static wheel load on one rail.
         prony_dt: Prony increment [s] (> 0; ``math.inf`` fully relaxed).
-        temperature_C: CA mortar temperature [°C].
+        temperature_C: CA mortar temperature [°C] of the default materials (None: 20 °C); giving it
+            together with ``materials`` is an error (the materials carry their own).
         hourglass: the solver's hourglass control (``enhanced``, the runs' default, or ``stiffness``).
         geometry, options: :class:`TrackGeometry`, :class:`TrackOptions` (default half model).
-        materials: :class:`TrackMaterials` (default :func:`track_materials` at ``temperature_C``).
+        materials: :class:`TrackMaterials` (default :func:`track_materials` at ``temperature_C``);
+            not together with ``temperature_C``.
         profile: also return, per load case, ``ca_mortar_profile``: the one-point σ_zz [kPa]
             (compression positive) of every CA mortar element in the slice across the track
             through the probe element (centroid x inside the probe element's x range), with the
@@ -80,10 +82,13 @@ def static_wheel_response(preset="paper", *, slabs: int = 5, load_cases: dict | 
         wheel_load = float(np.max(static_wheel_loads(PAPER_VEHICLE)))
     if not (math.isfinite(wheel_load) and wheel_load > 0):
         raise ValueError(f"static_wheel_response: wheel_load = {wheel_load!r} is outside (0, inf) N")
+    if materials is not None and temperature_C is not None:
+        raise ValueError("static_wheel_response: give temperature_C or materials, not both (the materials "
+                         "carry their CA mortar's temperature)")
     t0 = time.perf_counter()
     options = options or TrackOptions(half_model=True)
     if materials is None:
-        materials = track_materials(temperature_C)
+        materials = track_materials(20.0 if temperature_C is None else temperature_C)
     model, info = build_track_model(geometry, materials, preset, "cpu", options)
     probe = paper_probe(model, info, slab=(geometry.slab_count + 1) // 2, fastener=4)
     rail = RailTopLine(x=np.asarray(info.rails[-1].x, float), node=np.asarray(info.rails[-1].nodes))
