@@ -55,15 +55,21 @@ def spring_rows(
     spring_start: wp.array(dtype=wp.int32),
     spring_node: wp.array(dtype=wp.int32),
     spring_coeff: wp.array(dtype=wp.vec3),
+    spring_coeff_sum: wp.array(dtype=wp.vec3),
     node_u: wp.array(dtype=wp.vec3),
     node_u_lo: wp.array(dtype=wp.vec3),
     node_v: wp.array(dtype=wp.vec3),
-    u_0: wp.vec3,
-    lo_0: wp.vec3,
 ):
     """This lane's share (entries lane, lane + lanes, …) of spring s's Σ g·(u − u_0) [m] and
-    Σ g·v [m/s], in entry order (module docstring: d relative to the first node)."""
+    Σ g·v [m/s], in entry order, and the spring's S·u_0 [m] (every lane's the same: the caller
+    adds it once); module docstring: d relative to the first node n_0, ``node_u_lo`` the
+    displacement's float32 remainder or empty."""
     with_lo = node_u_lo.shape[0] > 0
+    n0 = spring_node[spring_start[s]]
+    u_0 = node_u[n0]
+    lo_0 = wp.vec3(0.0)
+    if with_lo:
+        lo_0 = node_u_lo[n0]
     d = float(0.0)
     r = float(0.0)
     for e in range(spring_start[s] + lane, spring_start[s + 1], lanes):
@@ -74,7 +80,7 @@ def spring_rows(
             du += node_u_lo[n] - lo_0
         d += wp.dot(g, du)
         r += wp.dot(g, node_v[n])
-    return wp.vec2(d, r)
+    return wp.vec3(d, r, wp.dot(spring_coeff_sum[s], u_0 + lo_0))
 
 
 @wp.func
@@ -135,14 +141,9 @@ def eval_spring_force(
     Tiled: one block per spring, its lanes share the entries, lane 0 writes."""
     b, lane = wp.tid()
     s = spring_ids[b]
-    n0 = spring_node[spring_start[s]]
-    u_0 = node_u[n0]
-    lo_0 = wp.vec3(0.0)
-    if node_u_lo.shape[0] > 0:
-        lo_0 = node_u_lo[n0]
-    dr = spring_rows(s, lane, wp.block_dim(), spring_start, spring_node, spring_coeff, node_u, node_u_lo,
-                     node_v, u_0, lo_0)
-    d = wp.tile_sum(wp.tile(dr[0]))[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0)
+    dr = spring_rows(s, lane, wp.block_dim(), spring_start, spring_node, spring_coeff, spring_coeff_sum, node_u,
+                     node_u_lo, node_v)
+    d = wp.tile_sum(wp.tile(dr[0]))[0] + dr[2]
     r = wp.tile_sum(wp.tile(dr[1]))[0]
     if lane == 0:
         spring_write(s, d, r, spring_stiffness, spring_damping, spring_energy_in, spring_rate_in, dt,
@@ -178,13 +179,8 @@ def eval_short_spring_force(
     base–subgrade ties: a block of 32 lanes would leave most idle). It sums the entries in the
     order one lane of the tiled kernel does, so on the CPU the two give the same bits."""
     s = spring_ids[wp.tid()]
-    n0 = spring_node[spring_start[s]]
-    u_0 = node_u[n0]
-    lo_0 = wp.vec3(0.0)
-    if node_u_lo.shape[0] > 0:
-        lo_0 = node_u_lo[n0]
-    dr = spring_rows(s, 0, 1, spring_start, spring_node, spring_coeff, node_u, node_u_lo, node_v, u_0, lo_0)
-    spring_write(s, dr[0] + wp.dot(spring_coeff_sum[s], u_0 + lo_0), dr[1], spring_stiffness, spring_damping,
+    dr = spring_rows(s, 0, 1, spring_start, spring_node, spring_coeff, spring_coeff_sum, node_u, node_u_lo, node_v)
+    spring_write(s, dr[0] + dr[2], dr[1], spring_stiffness, spring_damping,
                  spring_energy_in, spring_rate_in, dt, damping_on, spring_force_out, spring_energy_out,
                  spring_rate_out)
 
