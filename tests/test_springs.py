@@ -16,8 +16,7 @@ import warp as wp
 from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
 from warptrack.model import Control
-from warptrack.solver import (SHORT_SPRING_ENTRIES_MAX, ExplicitSolver, SolverConfig, eval_spring_forces,
-                              scatter_spring_forces, spring_plan)
+from warptrack.solver import SHORT_SPRING_ENTRIES_MAX, ExplicitSolver, SolverConfig
 from warptrack.springs import coupling_rows, rectangle_weights, spring_matrix
 from warptrack.static import assemble_stiffness
 
@@ -66,9 +65,8 @@ def test_spring_forces_are_the_host_matrix(device):
     s.node_v.assign(v.astype(np.float32))
     f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
     out = model.state()
-    eval_spring_forces(model, s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
-                       out.spring_energy, out.spring_rate)
-    scatter_spring_forces(model, out.spring_force, f)
+    solver.eval_springs(s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
+                        out.spring_energy, out.spring_rate, f)
     sp = model.host["springs"]
     G = spring_matrix(sp, model.node_count)
     u32, v32 = u.astype(np.float32).ravel(), v.astype(np.float32).ravel()
@@ -220,12 +218,11 @@ def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
     s.node_v.assign((rng.normal(size=(model.node_count, 3)) * 1e-2).astype(np.float32))
     s.spring_rate.assign(rng.normal(size=model.spring_count).astype(np.float32))
     results = []
-    for p in (spring_plan(model, 0), plan):
+    for solver in (ExplicitSolver(model), ExplicitSolver(model, SolverConfig(short_spring_entries=short))):
         out = model.state()
         f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
-        eval_spring_forces(model, s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
-                           out.spring_energy, out.spring_rate, plan=p)
-        scatter_spring_forces(model, out.spring_force, f, plan=p)
+        solver.eval_springs(s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
+                            out.spring_energy, out.spring_rate, f)
         results.append([out.spring_force.numpy(), out.spring_rate.numpy(), out.spring_energy.numpy(), f.numpy()])
     for ref, got in zip(*results):
         if wp.get_device(device).is_cuda:

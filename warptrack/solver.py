@@ -209,50 +209,62 @@ def spring_plan(model: Model, short_entries: int = 0) -> SpringPlan:
                       ids(per_node > short_entries), ids(per_node <= short_entries))
 
 
-def eval_spring_forces(model: Model, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
-                       energy_out, rate_out, node_u_lo=None, plan: SpringPlan | None = None):
-    """Force of every multi-point spring into ``force_out`` [N or N·m] (State.spring_force);
-    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account;
-    ``node_u_lo`` the displacement's float32 remainder (State.node_u_lo) or None. ``plan``: which
-    springs one ``SPRING_BLOCK_DIM``-lane block each and which one thread each (kernels/springs.py);
-    None: all tiled (built here, so a step passes the solver's)."""
-    if model.spring_count == 0:
-        return
-    plan = spring_plan(model) if plan is None else plan
-    args = [
+def _spring_inputs(model: Model, node_u, node_u_lo, node_v, energy_in, rate_in, dt, damping_on) -> list:
+    """The inputs the two spring-force kernels share after their index list."""
+    return [
         model.spring_start, model.spring_node, model.spring_coeff, model.spring_coeff_sum,
         model.spring_stiffness, model.spring_damping, node_u,
         _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo, node_v, energy_in, rate_in,
         float(dt), int(damping_on),
     ]
-    if plan.tiled_springs.shape[0]:
-        wp.launch_tiled(k_springs.eval_spring_force, dim=[plan.tiled_springs.shape[0]],
-                        block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.tiled_springs, *args],
-                        outputs=[force_out, energy_out, rate_out], device=model.device)
-    if plan.short_springs.shape[0]:
-        wp.launch(k_springs.eval_short_spring_force, dim=plan.short_springs.shape[0],
-                  block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.short_springs, *args],
-                  outputs=[force_out, energy_out, rate_out], device=model.device)
 
 
-def scatter_spring_forces(model: Model, spring_force, node_f, plan: SpringPlan | None = None):
-    """The springs' nodal forces −Σ F_s g_e, added to ``node_f`` [N] (per touched node: one block
-    or one thread, as ``plan`` says; None: all tiled)."""
-    if model.spring_count == 0:
+def eval_spring_forces(model: Model, spring_ids, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out,
+                       energy_out, rate_out, node_u_lo=None):
+    """Force of the multi-point springs ``spring_ids`` (int32) into ``force_out`` [N or N·m]
+    (State.spring_force), one ``SPRING_BLOCK_DIM``-lane block each (kernels/springs.py);
+    ``rate_in/out`` (State.spring_rate) carry ḋ between steps for the dashpot account;
+    ``node_u_lo`` the displacement's float32 remainder (State.node_u_lo) or None."""
+    if spring_ids.shape[0] == 0:
         return
-    plan = spring_plan(model) if plan is None else plan
-    args = [
-        model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
-        model.spring_entry_row, model.spring_coeff, spring_force,
-    ]
-    if plan.tiled_touched.shape[0]:
-        wp.launch_tiled(k_springs.scatter_spring_force, dim=[plan.tiled_touched.shape[0]],
-                        block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.tiled_touched, *args],
-                        outputs=[node_f], device=model.device)
-    if plan.short_touched.shape[0]:
-        wp.launch(k_springs.scatter_short_spring_force, dim=plan.short_touched.shape[0],
-                  block_dim=k_springs.SPRING_BLOCK_DIM, inputs=[plan.short_touched, *args],
-                  outputs=[node_f], device=model.device)
+    wp.launch_tiled(k_springs.eval_spring_force, dim=[spring_ids.shape[0]], block_dim=k_springs.SPRING_BLOCK_DIM,
+                    inputs=[spring_ids, *_spring_inputs(model, node_u, node_u_lo, node_v, energy_in, rate_in, dt,
+                                                        damping_on)],
+                    outputs=[force_out, energy_out, rate_out], device=model.device)
+
+
+def eval_short_spring_forces(model: Model, spring_ids, node_u, node_v, energy_in, rate_in, dt, damping_on,
+                             force_out, energy_out, rate_out, node_u_lo=None):
+    """As :func:`eval_spring_forces`, one thread per spring (springs of few entries)."""
+    if spring_ids.shape[0] == 0:
+        return
+    wp.launch(k_springs.eval_short_spring_force, dim=spring_ids.shape[0], block_dim=k_springs.SPRING_BLOCK_DIM,
+              inputs=[spring_ids, *_spring_inputs(model, node_u, node_u_lo, node_v, energy_in, rate_in, dt,
+                                                  damping_on)],
+              outputs=[force_out, energy_out, rate_out], device=model.device)
+
+
+def _touched_inputs(model: Model, spring_force) -> list:
+    """The inputs the two scatter kernels share after their index list."""
+    return [model.spring_touched_node, model.spring_touched_start, model.spring_touched_entry,
+            model.spring_entry_row, model.spring_coeff, spring_force]
+
+
+def scatter_spring_forces(model: Model, touched_ids, spring_force, node_f):
+    """The springs' nodal forces −Σ F_s g_e on the touched nodes ``touched_ids`` (int32), added
+    to ``node_f`` [N], one block per node."""
+    if touched_ids.shape[0] == 0:
+        return
+    wp.launch_tiled(k_springs.scatter_spring_force, dim=[touched_ids.shape[0]], block_dim=k_springs.SPRING_BLOCK_DIM,
+                    inputs=[touched_ids, *_touched_inputs(model, spring_force)], outputs=[node_f], device=model.device)
+
+
+def scatter_short_spring_forces(model: Model, touched_ids, spring_force, node_f):
+    """As :func:`scatter_spring_forces`, one thread per touched node (nodes of few entries)."""
+    if touched_ids.shape[0] == 0:
+        return
+    wp.launch(k_springs.scatter_short_spring_force, dim=touched_ids.shape[0], block_dim=k_springs.SPRING_BLOCK_DIM,
+              inputs=[touched_ids, *_touched_inputs(model, spring_force)], outputs=[node_f], device=model.device)
 
 
 def eval_absorbing_forces(model: Model, node_u, node_v, energy_in, dt, damping_on, energy_out, node_f,
@@ -524,6 +536,22 @@ class ExplicitSolver:
             block_dim=cfg.element_block_dim, group_streams=group_streams,
         )
 
+    def eval_springs(self, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out, energy_out, rate_out,
+                     node_f, node_u_lo=None) -> None:
+        """The multi-point springs' forces into ``force_out`` [N or N·m] and their nodal forces
+        added to ``node_f`` [N], by the solver's launch plan (:attr:`spring_plan`: the long
+        springs and nodes one block each, the short ones one thread each). Arguments as
+        :func:`eval_spring_forces`."""
+        model, plan = self.model, self.spring_plan
+        if model.spring_count == 0:
+            return
+        eval_spring_forces(model, plan.tiled_springs, node_u, node_v, energy_in, rate_in, dt, damping_on,
+                           force_out, energy_out, rate_out, node_u_lo)
+        eval_short_spring_forces(model, plan.short_springs, node_u, node_v, energy_in, rate_in, dt, damping_on,
+                                 force_out, energy_out, rate_out, node_u_lo)
+        scatter_spring_forces(model, plan.tiled_touched, force_out, node_f)
+        scatter_short_spring_forces(model, plan.short_touched, force_out, node_f)
+
     def eval_node_forces(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """The forces other than the elements' (the second stage of :meth:`step`): connectors,
         multi-point springs and absorbing faces into ``node_f``, nodal loads and the extensions'
@@ -532,10 +560,9 @@ class ExplicitSolver:
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
                               state_in.connector_dv, state_out.connector_dv)
-        eval_spring_forces(model, state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate,
-                           dt, 1, state_out.spring_force, state_out.spring_energy, state_out.spring_rate,
-                           node_u_lo=state_in.node_u_lo, plan=self.spring_plan)
-        scatter_spring_forces(model, state_out.spring_force, self.node_f, plan=self.spring_plan)
+        self.eval_springs(state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate, dt, 1,
+                          state_out.spring_force, state_out.spring_energy, state_out.spring_rate, self.node_f,
+                          state_in.node_u_lo)
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
                               state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
@@ -615,9 +642,8 @@ class ExplicitSolver:
                          dt, 1.0, 0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
                          self._empty_vec6, out, node_u_lo=u_lo)
         eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
-        eval_spring_forces(model, u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force,
-                           self._empty_vec2d, self._empty_float, node_u_lo=u_lo, plan=self.spring_plan)
-        scatter_spring_forces(model, self._spring_force, out, plan=self.spring_plan)
+        self.eval_springs(u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force, self._empty_vec2d,
+                          self._empty_float, out, u_lo)
         eval_absorbing_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec2d, out)
 
     def solve_static(self, state_in: State, state_out: State, control: Control, dt: float = math.inf,
