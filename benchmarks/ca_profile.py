@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from harness import git_commit  # noqa: E402
 from static_convergence import preset_for  # noqa: E402
 
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--slabs", type=int, default=5)

@@ -205,7 +205,8 @@ def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
     model = _block(device, long_spring=True)
     counts = np.diff(model.host["springs"]["start"])
     per_node = np.diff(model.spring_touched_start.numpy())
-    plan = ExplicitSolver(model, SolverConfig(short_spring_entries=short)).spring_plan
+    short_solver = ExplicitSolver(model, SolverConfig(short_spring_entries=short))
+    plan = short_solver.spring_plan
     for tiled, thread, n in [(plan.tiled_springs, plan.short_springs, counts),
                              (plan.tiled_touched, plan.short_touched, per_node)]:
         t, h = tiled.numpy(), thread.numpy()
@@ -218,7 +219,7 @@ def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
     s.node_v.assign((rng.normal(size=(model.node_count, 3)) * 1e-2).astype(np.float32))
     s.spring_rate.assign(rng.normal(size=model.spring_count).astype(np.float32))
     results = []
-    for solver in (ExplicitSolver(model), ExplicitSolver(model, SolverConfig(short_spring_entries=short))):
+    for solver in (ExplicitSolver(model), short_solver):
         out = model.state()
         f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
         solver.eval_springs(s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,

@@ -542,9 +542,7 @@ class ExplicitSolver:
         added to ``node_f`` [N], by the solver's launch plan (:attr:`spring_plan`: the long
         springs and nodes one block each, the short ones one thread each). Arguments as
         :func:`eval_spring_forces`."""
-        model, plan = self.model, self.spring_plan
-        if model.spring_count == 0:
-            return
+        model, plan = self.model, self.spring_plan  # each launch is skipped when its list is empty
         eval_spring_forces(model, plan.tiled_springs, node_u, node_v, energy_in, rate_in, dt, damping_on,
                            force_out, energy_out, rate_out, node_u_lo)
         eval_short_spring_forces(model, plan.short_springs, node_u, node_v, energy_in, rate_in, dt, damping_on,
