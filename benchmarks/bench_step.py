@@ -1,12 +1,16 @@
 """Time per explicit step and element-updates per second on structured meshes.
 
     python benchmarks/bench_step.py [--device cpu|cuda:0] [--sizes 10000 100000 1000000]
-                                    [--materials elastic prony] [--out benchmarks/results/step_<device>.json]
+                                    [--materials elastic prony] [--cpu-threads 1 2]
+                                    [--out benchmarks/results/step_<device>.json]
 
 Compile (module load) time and model build time are reported apart from the run time. On CUDA the
 step loop is captured as a graph. Bytes per step are counted for the element kernel's compulsory
 traffic (element arrays read once, node displacement/velocity gathered once per node, forces
-scattered once per node) and compared with the device's measured copy bandwidth.
+scattered once per node) and compared with the device's measured copy bandwidth. On the CPU,
+``--cpu-threads`` gives one row per SolverConfig.cpu_threads (the step's force kernels and
+integrator on that many host threads); the element kernel's own timing is always one launch from
+one thread.
 """
 
 from __future__ import annotations
@@ -95,6 +99,8 @@ def main(argv=None):
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
     p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic"],
                    help="SolverConfig.force_assembly, one row each")
+    p.add_argument("--cpu-threads", type=int, nargs="+", default=[1],
+                   help="SolverConfig.cpu_threads (CPU device), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -104,13 +110,14 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material, size, block_dim, assembly in [(m, s, b, a) for m in args.materials for s in args.sizes
-                                                for b in args.block_dims for a in args.assembly]:
+    for material, size, block_dim, assembly, threads in [
+            (m, s, b, a, t) for m in args.materials for s in args.sizes for b in args.block_dims
+            for a in args.assembly for t in args.cpu_threads]:
         t0 = time.perf_counter()
         model = build(size, material, device)
         t_build = time.perf_counter() - t0
         solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim,
-                                                   force_assembly=assembly))
+                                                   force_assembly=assembly, cpu_threads=threads))
         a, b = model.state(track_energy=False), model.state(track_energy=False)
         a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
         dt = solver.stable_dt()
@@ -135,7 +142,7 @@ def main(argv=None):
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
         row = {
             "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
-            "force_assembly": assembly,
+            "force_assembly": assembly, "cpu_threads": solver.cpu_threads_used,
             "elements": model.hex_count,
             "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
             **timing, "element_updates_per_s": ups,
@@ -154,7 +161,7 @@ def main(argv=None):
             row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
-        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6}  step {1e3 * timing['ms_per_step']:.1f} us  "
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads}  step {1e3 * timing['ms_per_step']:.1f} us  "
               f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
               f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"

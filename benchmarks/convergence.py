@@ -25,9 +25,10 @@ QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_
 EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 
 
-#: keys that do not change the physics of a run (besides the preset being compared)
+#: keys that do not change the physics of a run (besides the preset being compared); the solver's
+#: are speed settings, whose results differ by rounding only
 NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale", "cuda_graph"),
-               "solver": ("force_assembly", "streams")}  # speed settings: results differ by rounding only
+               "solver": ("force_assembly", "streams", "short_spring_entries", "cpu_threads")}
 
 
 def _case_without_preset(run: Path) -> dict:

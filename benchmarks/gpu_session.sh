@@ -29,6 +29,8 @@
 #           thread each, 18 also the nodes of 9 to 18 entries; timing against "paper")
 #   paper_previous  the paper's case on the presets before 326ff1c (one cell through the CA mortar
 #           and the subgrade surface, three through the body): the timing baseline on the same machine
+#   cpu_threads  bench_step on the device machine's CPU at 100k elements with SolverConfig.cpu_threads
+#           = each of $CPU_THREADS (default "1 2 4 8 16"): how a CPU step scales with host threads
 #   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz (a call returns at most 8 files)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
@@ -63,6 +65,9 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
     paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
              --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
+    cpu_threads) timeout "$(cap 120)" python3 benchmarks/bench_step.py --device cpu --sizes 100000 \
+             --materials elastic prony --cpu-threads ${CPU_THREADS:-1 2 4 8 16} --steps 20 \
+             --out $OUT/step_cpu_threads_devicehost.json 2>&1 | grep -E "elements|rror" ;;
     pack) [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
     graded) for pr in ${GRADED_PRESETS:-coarse paper fine}; do

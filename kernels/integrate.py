@@ -43,6 +43,7 @@ def integrate_nodes(
     gravity: wp.vec3,
     mass_damping: float,
     dt: float,
+    node_start: int,
     # Scratch (consumed: read, then cleared for the next step's accumulation):
     node_f: wp.array(dtype=wp.vec3),
     node_f_ext: wp.array(dtype=wp.vec3),
@@ -55,8 +56,9 @@ def integrate_nodes(
 ):
     """Advance one node. ``node_work`` holds (external work, mass-damping dissipation) accumulated
     over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} + v_{n+1/2})/2 [J].
-    The force buffers are zeroed after use (saves two memsets per step); thread 0 advances time."""
-    i = wp.tid()
+    The force buffers are zeroed after use (saves two memsets per step); node 0's thread
+    advances time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+    i = node_start + wp.tid()
     if i == 0:
         time_out[0] = time_in[0] + wp.float64(dt)
     m = node_mass[i]

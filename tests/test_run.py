@@ -107,12 +107,17 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     products do not add to that noise. The same holds for ``solver.short_spring_entries`` (the
     ties one thread per spring and per node instead of one block each: a different float32 sum
     order on CUDA). On the CPU a step has one stream whatever the setting (``streams_used`` = 1)
-    and a block one lane, so the runs are bit for bit the default one."""
+    and a block one lane, so the runs are bit for bit the default one; so is a CPU step on three
+    host threads (``solver.cpu_threads``: each element group cut into three slices of its element
+    list and the integrator into three node ranges, beside the node forces), since every kernel
+    writes its own elements' or nodes' outputs and each sum keeps its order."""
     if not wp.get_device(device).is_cuda:
-        for label, extra in [("cpu3", "solver.streams=3"), ("cpu_short", "solver.short_spring_entries=8")]:
+        for label, extra, threads in [("cpu3", "solver.streams=3", 1), ("cpu_short", "solver.short_spring_entries=8", 1),
+                                      ("cpu_threads", "solver.cpu_threads=3", 3)]:
             out = tmp_path / label
             assert main(["run", "--out", str(out), *SMALL, "--set", extra]) == 0
-            assert json.loads((out / "summary.json").read_text())["streams_used"] == 1
+            summary = json.loads((out / "summary.json").read_text())
+            assert summary["streams_used"] == 1 and summary["cpu_threads_used"] == threads
             np.testing.assert_array_equal(np.load(out / "histories.npz")["data"],
                                           np.load(run_dir / "histories.npz")["data"])
         return
@@ -126,6 +131,7 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
                      "--set", f"solver.short_spring_entries={short}"]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["streams_used"] == streams
+        assert summary["cpu_threads_used"] == 1  # a host-thread setting of the CPU device only
         histories = np.load(out / "histories.npz")
         runs[label], columns = histories["data"], histories["columns"]
     ref = runs.pop("ref")
@@ -162,6 +168,7 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
     (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
     (["--set", "solver.short_spring_entries=33"], ["solver.short_spring_entries", "0..32"]),
+    (["--set", "solver.cpu_threads=0"], ["solver.cpu_threads", "1..256"]),
     (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),
     (["--set", "mesh.lateral_division=0"], ["mesh.lateral_division", "[1, 64]"]),
     (["--set", "mesh.lateral_grading=0.5"], ["mesh.lateral_grading", "(1, 5]"]),

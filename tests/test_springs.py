@@ -232,6 +232,13 @@ def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
             np.testing.assert_array_equal(got, ref)
 
 
+def test_cpu_threads_is_checked():
+    with pytest.raises(ValueError, match=r"cpu_threads = 0 is not an integer in \[1, 256\]"):
+        SolverConfig(cpu_threads=0)
+    with pytest.raises(ValueError, match="cpu_threads"):
+        SolverConfig(cpu_threads=2.0)
+
+
 def test_short_spring_entries_is_checked():
     with pytest.raises(ValueError, match=r"short_spring_entries = 33 is not an integer in \[0, 32\]"):
         SolverConfig(short_spring_entries=33)

@@ -58,6 +58,8 @@ class Case:
         short_spring_entries: springs (and touched nodes) of at most this many entries run one
             thread each, the rest one 32-lane block each (0: all on blocks; a speed setting);
             ``SolverConfig.short_spring_entries``.
+        cpu_threads: host threads of a CPU step's force kernels, 1 to 256 (default 1; the same
+            numbers whatever the count); ``SolverConfig.cpu_threads``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
@@ -100,6 +102,7 @@ class Case:
     force_assembly: str = "gather"
     streams: int = 2
     short_spring_entries: int = 0
+    cpu_threads: int = 1
     preload_method: str = "auto"
     device: str = "cpu"
     record_every: int = 10
@@ -114,7 +117,8 @@ class Case:
     def __post_init__(self):
         # the allowed values come from the modules that define them (imported here: loading a
         # case file should not need them at import time)
-        from .solver import FORCE_ASSEMBLY_MODES, HOURGLASS_MODES, SHORT_SPRING_ENTRIES_MAX, STREAM_COUNTS
+        from .solver import (CPU_THREADS_MAX, FORCE_ASSEMBLY_MODES, HOURGLASS_MODES, SHORT_SPRING_ENTRIES_MAX,
+                             STREAM_COUNTS)
         from .track.mesh import PRESETS
         from .track.model import FASTENER_MODELS
 
@@ -153,6 +157,8 @@ class Case:
         one_of("solver.streams", self.streams, STREAM_COUNTS)
         if self.short_spring_entries not in range(0, SHORT_SPRING_ENTRIES_MAX + 1):
             bad("solver.short_spring_entries", self.short_spring_entries, f"integers 0..{SHORT_SPRING_ENTRIES_MAX}")
+        if self.cpu_threads not in range(1, CPU_THREADS_MAX + 1):
+            bad("solver.cpu_threads", self.cpu_threads, f"integers 1..{CPU_THREADS_MAX}")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
         if self.checkpoint_every < 0:
@@ -227,6 +233,7 @@ _KEYS = [
     ("solver", "force_assembly", "force_assembly", _ident, str),
     ("solver", "streams", "streams", _ident, int),
     ("solver", "short_spring_entries", "short_spring_entries", _ident, int),
+    ("solver", "cpu_threads", "cpu_threads", _ident, int),
 ]
 
 

@@ -488,6 +488,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "dt_s": sc.dt, "steps": sc.steps, "steps_done": loop["steps_done"],
         "simulated_s": loop["steps_done"] * sc.dt, "device": str(model.device),
         "streams_used": sc.solver.streams_used,
+        "cpu_threads_used": sc.solver.cpu_threads_used,
         "wall_time_s": time.perf_counter() - t_start, "build_s": sc.build_s, "preload_s": t_preload,
         "compile_s": t_compile, "dynamic_run_s": loop["wall_s"],
         "ms_per_step": 1e3 * loop["wall_s"] / max(1, loop["steps_done"] - start_step),

@@ -140,7 +140,8 @@ def build_scenario(case: Case) -> Scenario:
                                      patch_length=patch)
     solver = ExplicitSolver(model, SolverConfig(hourglass=case.hourglass, safety_factor=case.safety_factor,
                                                  force_assembly=case.force_assembly, streams=case.streams,
-                                                 short_spring_entries=case.short_spring_entries))
+                                                 short_spring_entries=case.short_spring_entries,
+                                                 cpu_threads=case.cpu_threads))
     control = Control(gravity=(0.0, 0.0, -GRAVITY))
 
     profile = ca_mortar_profile(model, info, slab=probe_slab)

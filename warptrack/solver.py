@@ -8,6 +8,8 @@ allocation, so a loop of steps can be captured into a CUDA graph.
 from __future__ import annotations
 
 import math
+import weakref
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +46,9 @@ STREAM_COUNTS = (1, 2, 3)
 #: can only be slower.
 SHORT_SPRING_ENTRIES_MAX = k_springs.SPRING_BLOCK_DIM
 
+#: Largest :attr:`SolverConfig.cpu_threads`.
+CPU_THREADS_MAX = 256
+
 
 @dataclass(frozen=True, kw_only=True)
 class SolverConfig:
@@ -77,6 +82,15 @@ class SolverConfig:
             (kernels/springs.py) [-], 0 to :data:`SHORT_SPRING_ENTRIES_MAX`; 0: every one on a
             block. A speed setting: on the CPU both kinds sum the entries in the same order and
             give the same bits; on CUDA the block's tree sum rounds differently (float32).
+        cpu_threads: host threads one step's force kernels run on, on the CPU device [-], 1 to
+            :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
+            that makes it; with N > 1 every element group is cut into N slices of its element
+            list, launched from a pool of N threads beside the node forces (the CPU twin of
+            ``streams``), joined before the integrator. The kernels write disjoint outputs (each
+            element its own corners, the node forces the nodal buffers), so the results are the
+            same bits as with 1. Effective only on the CPU with the ``"gather"`` assembly
+            (:attr:`ExplicitSolver.cpu_threads_used`); the integrator and the static solves stay
+            on one thread.
     """
 
     hourglass: str = "stiffness"
@@ -87,6 +101,7 @@ class SolverConfig:
     force_assembly: str = "gather"
     streams: int = 2
     short_spring_entries: int = 0
+    cpu_threads: int = 1
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -107,6 +122,9 @@ class SolverConfig:
         n = self.short_spring_entries
         if not (isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= SHORT_SPRING_ENTRIES_MAX):
             raise ValueError(f"short_spring_entries = {n!r} is not an integer in [0, {SHORT_SPRING_ENTRIES_MAX}]")
+        n = self.cpu_threads
+        if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= CPU_THREADS_MAX):
+            raise ValueError(f"cpu_threads = {n!r} is not an integer in [1, {CPU_THREADS_MAX}]")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -115,13 +133,15 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None):
+                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
     is the displacement's remainder, or None for a plain float32 field. ``group_streams``: a CUDA
-    stream per element group (None: the device's current stream for all)."""
+    stream per element group (None: the device's current stream for all). ``groups``: the
+    element groups [(has Prony terms, element ids)] to launch (None: ``model.hex_groups``, all
+    of them; a slice of a group's ids computes those elements only)."""
     if hex_force is None:
         hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
@@ -130,7 +150,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     if model.hex_count == 0:
         return
     energy = energy_out.shape[0] > 0
-    for g, (prony, ids) in enumerate(model.hex_groups):  # elastic and Prony elements: one kernel each
+    for g, (prony, ids) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
             k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy),
             dim=ids.shape[0],
@@ -305,17 +325,19 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 
 
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
-                    state_out: State, hex_force_corners):
+                    state_out: State, hex_force_corners, nodes: tuple[int, int] | None = None):
     """Central-difference update of all nodes and of the time, gathering the element forces from
-    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step."""
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step.
+    ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0)."""
+    first, end = (0, model.node_count) if nodes is None else nodes
     wp.launch(
         k_integrate.integrate_nodes,
-        dim=model.node_count,
+        dim=end - first,
         inputs=[
             model.node_mass, model.node_free, model.node_f_const, model.node_hex_start,
             model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
-            wp.vec3(*control.gravity), float(control.mass_damping), float(dt), node_f, node_f_ext,
+            wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
         ],
         outputs=[state_out.node_u, state_out.node_u_lo, state_out.node_v, state_out.node_work, state_out.time],
         device=model.device,
@@ -466,12 +488,31 @@ class ExplicitSolver:
             self._side_streams = [wp.Stream(d) for _ in range(n_side)]
             self._fork_events = [wp.Event(d) for _ in range(n_side)]
             self._join_events = [wp.Event(d) for _ in range(n_side)]
+        # host threads of a CPU step (SolverConfig.cpu_threads): the pool and the element groups
+        # cut into slices (views of the groups' id arrays), made here, once
+        self._cpu_pool, self._cpu_slices, self._cpu_node_slices, self._cpu_warm = None, [], [], set()
+        n = self.config.cpu_threads
+        if d.is_cpu and self.config.force_assembly == "gather" and n > 1 and model.hex_count > 0:
+            def cuts(count):
+                c = np.linspace(0, count, n + 1).round().astype(int)
+                return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:]) if b > a]
+            for prony, ids in model.hex_groups:
+                self._cpu_slices += [[(prony, ids[a:b])] for a, b in cuts(ids.shape[0])]
+            self._cpu_node_slices = cuts(N)
+            self._cpu_pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="warptrack-step")
+            weakref.finalize(self, self._cpu_pool.shutdown, wait=False)
 
     @property
     def streams_used(self) -> int:
         """CUDA streams one step runs on (1 on the CPU and with atomic assembly; see
         :attr:`SolverConfig.streams`)."""
         return 1 + len(self._side_streams)
+
+    @property
+    def cpu_threads_used(self) -> int:
+        """Host threads one step's force kernels run on (1 on CUDA and with atomic assembly; see
+        :attr:`SolverConfig.cpu_threads`)."""
+        return 1 if self._cpu_pool is None else self.config.cpu_threads
 
     # -- time step ---------------------------------------------------------------------------
     def hourglass_coefficients(self, dynamic: bool = True) -> wp.array:
@@ -522,10 +563,10 @@ class ExplicitSolver:
         return self.config.safety_factor * dt
 
     def eval_internal_forces(self, state_in: State, state_out: State, dt: float, node_f: wp.array,
-                             hex_force: wp.array | None = None, group_streams=None) -> None:
+                             hex_force: wp.array | None = None, group_streams=None, groups=None) -> None:
         """Element forces only (the first stage of :meth:`step`): subtracted from ``node_f`` [N],
         or written per corner into ``hex_force``; element energies, stresses and Prony histories go
-        to ``state_out``. ``group_streams``: see :func:`eval_hex8_forces`."""
+        to ``state_out``. ``group_streams``, ``groups``: see :func:`eval_hex8_forces`."""
         cfg = self.config
         eval_hex8_forces(
             self.model, self.hourglass_mode, self.hourglass_coefficients(True), state_in.node_u,
@@ -533,7 +574,7 @@ class ExplicitSolver:
             cfg.bulk_linear, cfg.bulk_quadratic, 1, state_out.hex_prony, state_out.hex_energy,
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
-            block_dim=cfg.element_block_dim, group_streams=group_streams,
+            block_dim=cfg.element_block_dim, group_streams=group_streams, groups=groups,
         )
 
     def eval_springs(self, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out, energy_out, rate_out,
@@ -573,24 +614,45 @@ class ExplicitSolver:
         at zero (the previous step's integration cleared them). On CUDA the element kernels and
         the node forces run side by side (:attr:`SolverConfig.streams`)."""
         model = self.model
-        if not self._side_streams:
-            self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
-            self.eval_node_forces(state_in, state_out, control, dt)
-        else:  # side streams fork from the device's stream and join it before the integrator
-            main = wp.get_stream(model.device)
-            for side, fork in zip(self._side_streams, self._fork_events):
-                side.wait_stream(main, event=fork)
-            with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+        energy = state_out.hex_energy.shape[0] > 0  # which element kernels this step launches
+        if self._cpu_pool is not None and energy in self._cpu_warm:
+            self._cpu_step(state_in, state_out, control, dt)
+        else:
+            if not self._side_streams:  # one after another (also a CPU pool's first step: it loads the kernels)
+                self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force)
                 self.eval_node_forces(state_in, state_out, control, dt)
-            groups = [main] + self._side_streams[1:]
-            self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
-                                      group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
-            for side, join in zip(self._side_streams, self._join_events):
-                main.wait_stream(side, event=join)
-        integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
-                        self._hex_force_flat)
+            else:  # side streams fork from the device's stream and join it before the integrator
+                main = wp.get_stream(model.device)
+                for side, fork in zip(self._side_streams, self._fork_events):
+                    side.wait_stream(main, event=fork)
+                with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                    self.eval_node_forces(state_in, state_out, control, dt)
+                groups = [main] + self._side_streams[1:]
+                self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
+                                          group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
+                for side, join in zip(self._side_streams, self._join_events):
+                    main.wait_stream(side, event=join)
+            integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
+                            self._hex_force_flat)
+            if self._cpu_pool is not None:
+                self._cpu_warm.add(energy)
         for ext in model.extensions.values():
             ext.advance(model, state_in, state_out, control, dt)
+
+    def _cpu_step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """A CPU step's force stages and integrator on the thread pool (:attr:`SolverConfig.cpu_threads`):
+        the node forces and every slice of the element groups, joined; then the integrator's node
+        slices, joined. Each task runs its launches one after another on its thread."""
+        pool = self._cpu_pool
+        tasks = [pool.submit(self.eval_node_forces, state_in, state_out, control, dt)]
+        tasks += [pool.submit(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
+                              None, groups) for groups in self._cpu_slices]
+        for task in tasks:
+            task.result()  # re-raises a task's error here
+        tasks = [pool.submit(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
+                             state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices]
+        for task in tasks:
+            task.result()
 
     # -- energies ----------------------------------------------------------------------------
     def energies(self, state: State) -> dict[str, float]:

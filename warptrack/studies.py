@@ -68,10 +68,10 @@ MAXIMA_KEYS = (
 
 FIGURE_KINDS = ("maxima", "growth", "profile", "plan")
 
-ID_EXCLUDED_KEYS = frozenset({"run.device", "run.checkpoint_every_s", "run.cuda_graph"})
-"""Case keys that do not enter a case id: where a case runs, how often it checkpoints and whether
-its steps are replayed from a CUDA graph do not change what it computes (beyond round-off between
-devices), so a sweep can be resumed elsewhere."""
+ID_EXCLUDED_KEYS = frozenset({"run.device", "run.checkpoint_every_s", "run.cuda_graph", "solver.cpu_threads"})
+"""Case keys that do not enter a case id: where a case runs, how often it checkpoints, whether
+its steps are replayed from a CUDA graph and how many host threads a CPU step uses do not change
+what it computes (beyond round-off between devices), so a sweep can be resumed elsewhere."""
 
 _TOP_KEYS = {"name", "description", "reproduces", "trends", "base", "axes", "figures"}
 _FIGURE_KEYS = {"kind", "x", "series", "quantities", "title", "file"}
