@@ -251,3 +251,72 @@ def test_prony_histories_of_mixed_materials_do_not_mix(device):
         sel = np.abs(x_mixed - 1.0 * i - 0.15) < 0.2
         assert sel.sum() == alone.node_count
         np.testing.assert_array_equal(u_mixed[sel], u_alone)
+
+
+def _two_group_block():
+    """An elastic and a Prony block side by side (two element groups, 7 + 5 elements: slices of
+    unequal length), clamped at the bottom, loaded at the top."""
+    b = ModelBuilder()
+    b.add_material(Material(name="elastic", density=2000.0, youngs_modulus=1e8, poisson=0.3))
+    b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
+                            prony_g=(0.2, 0.3), prony_tau=(1e-3, 1e-2)))
+    b.add_block("a", (0, 0, 0), (0.7, 0.1, 0.1), (7, 1, 1), 0)
+    b.add_block("b", (0.7, 0, 0), (0.5, 0.1, 0.1), (5, 1, 1), 1)
+    b.fix(b.add_node_set("bottom", where=lambda x, y, z: z < 1e-9))
+    b.add_load(b.add_node_set("top", where=lambda x, y, z: z > 0.1 - 1e-9), (0, 0, -1e3))
+    return b.finalize("cpu")
+
+
+def test_cpu_threads_give_the_same_bits():
+    """``SolverConfig.cpu_threads``: a CPU step on 3 host threads (each element group cut into 3
+    slices, the integrator into 3 node ranges, beside the node forces) gives every state array
+    bit for bit as on one thread, over 60 steps of a model with an elastic and a Prony group,
+    the time included (advanced once per step, by the node range that holds node 0). Exact
+    equality: every kernel writes only its own elements or nodes and keeps its sums' order."""
+    model = _two_group_block()
+    runs = []
+    for threads in (1, 3):
+        solver = ExplicitSolver(model, SolverConfig(cpu_threads=threads))
+        assert solver.cpu_threads_used == threads
+        a, b = model.state(), model.state()
+        dt = solver.stable_dt()
+        for _ in range(30):
+            solver.step(a, b, Control(gravity=(0.0, 0.0, -9.81)), dt)
+            solver.step(b, a, Control(gravity=(0.0, 0.0, -9.81)), dt)
+        runs.append(a.to_numpy())
+    assert runs[0].keys() == runs[1].keys()
+    # the time is a float64 sum of the float32 step the kernel receives
+    assert runs[1]["time"][0] == pytest.approx(60 * float(np.float32(dt)), rel=1e-12)
+    assert np.abs(runs[0]["node_u"]).max() > 0  # the load moved the block
+    for key in runs[0]:
+        np.testing.assert_array_equal(runs[1][key], runs[0][key], err_msg=key)
+
+
+def test_cpu_thread_errors_reach_the_caller(monkeypatch):
+    """A failing task of a threaded CPU step raises in ``step`` itself, after every other task of
+    the step has ended (none keeps writing behind the error)."""
+    model = _two_group_block()
+    solver = ExplicitSolver(model, SolverConfig(cpu_threads=2))
+    a, b = model.state(), model.state()
+    dt = solver.stable_dt()
+    solver.step(a, b, Control(), dt)  # the first step loads the kernels on one thread
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("node forces failed")
+
+    monkeypatch.setattr(solver, "eval_node_forces", fail)
+    with pytest.raises(RuntimeError, match="node forces failed"):
+        solver.step(b, a, Control(), dt)
+    # the pool is idle again: a new task starts at once
+    assert solver._cpu_pool.submit(lambda: 1).result(timeout=5) == 1
+
+
+def test_cpu_threads_is_one_on_cuda_and_with_atomics():
+    """``cpu_threads`` acts only on the CPU with the gather assembly (atomics would race)."""
+    model = _two_group_block()
+    assert ExplicitSolver(model, SolverConfig(cpu_threads=4, force_assembly="atomic")).cpu_threads_used == 1
+    if wp.is_cuda_available():
+        b = ModelBuilder()
+        b.add_material(Material(name="m", density=2000.0, youngs_modulus=1e8, poisson=0.3))
+        b.add_block("a", (0, 0, 0), (1, 1, 1), (2, 2, 2), 0)
+        assert ExplicitSolver(b.finalize("cuda:0"), SolverConfig(cpu_threads=4)).cpu_threads_used == 1

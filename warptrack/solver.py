@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import weakref
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,11 +87,11 @@ class SolverConfig:
             :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
             that makes it; with N > 1 every element group is cut into N slices of its element
             list, launched from a pool of N threads beside the node forces (the CPU twin of
-            ``streams``), joined before the integrator. The kernels write disjoint outputs (each
-            element its own corners, the node forces the nodal buffers), so the results are the
-            same bits as with 1. Effective only on the CPU with the ``"gather"`` assembly
-            (:attr:`ExplicitSolver.cpu_threads_used`); the integrator and the static solves stay
-            on one thread.
+            ``streams``), joined, then the integrator in N node ranges. The kernels write disjoint
+            outputs (each element its own corners, the node forces the nodal buffers, each
+            integrator thread its nodes), so the results are the same bits as with 1. Effective
+            only on the CPU with the ``"gather"`` assembly (:attr:`ExplicitSolver.cpu_threads_used`);
+            the static solves (the preload) stay on one thread.
     """
 
     hourglass: str = "stiffness"
@@ -447,6 +448,17 @@ def dashpot_rates(model: Model) -> np.ndarray:
     return lam * model.host["node_free"]
 
 
+def _join(tasks) -> None:
+    """Wait for the thread pool's ``tasks``; the first error is raised once every task has ended
+    (a Ctrl-C or a failing launch leaves no kernel running behind it)."""
+    try:
+        for task in tasks:
+            task.result()
+    except BaseException:
+        futures_wait(tasks)
+        raise
+
+
 class ExplicitSolver:
     """Explicit central-difference solver over a :class:`Model`."""
 
@@ -647,12 +659,9 @@ class ExplicitSolver:
         tasks = [pool.submit(self.eval_node_forces, state_in, state_out, control, dt)]
         tasks += [pool.submit(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
                               None, groups) for groups in self._cpu_slices]
-        for task in tasks:
-            task.result()  # re-raises a task's error here
-        tasks = [pool.submit(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
-                             state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices]
-        for task in tasks:
-            task.result()
+        _join(tasks)
+        _join([pool.submit(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
+                           state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices])
 
     # -- energies ----------------------------------------------------------------------------
     def energies(self, state: State) -> dict[str, float]:
