@@ -112,10 +112,11 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     list and the integrator into three node ranges, beside the node forces), since every kernel
     writes its own elements' or nodes' outputs and each sum keeps its order."""
     if not wp.get_device(device).is_cuda:
-        for label, extra, threads in [("cpu3", "solver.streams=3", 1), ("cpu_short", "solver.short_spring_entries=8", 1),
-                                      ("cpu_threads", "solver.cpu_threads=3", 3)]:
+        for label, extra, threads in [("cpu3", ["--set", "solver.streams=3"], 1),
+                                      ("cpu_short", ["--set", "solver.short_spring_entries=8"], 1),
+                                      ("cpu_threads", ["--cpu-threads", "3"], 3)]:
             out = tmp_path / label
-            assert main(["run", "--out", str(out), *SMALL, "--set", extra]) == 0
+            assert main(["run", "--out", str(out), *SMALL, *extra]) == 0
             summary = json.loads((out / "summary.json").read_text())
             assert summary["streams_used"] == 1 and summary["cpu_threads_used"] == threads
             np.testing.assert_array_equal(np.load(out / "histories.npz")["data"],

@@ -402,7 +402,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     echo(f"warptrack run: {model.hex_count} hexahedra, {model.node_count} nodes, "
          f"{model.connector_count} connectors, {model.spring_count} springs, {model.face_count} absorbing faces; "
          f"dt = {sc.dt:.3e} s, "
-         f"{sc.steps} steps ({sc.steps * sc.dt:.3f} s simulated); device {model.device}; "
+         f"{sc.steps} steps ({sc.steps * sc.dt:.3f} s simulated); device {model.device}"
+         f"{f' ({sc.solver.cpu_threads_used} threads)' if sc.solver.cpu_threads_used > 1 else ''}; "
          f"model {mem / 2**20:.1f} MiB")
     a = model.state(record_stress=True)
     b = model.state(record_stress=True)

@@ -17,6 +17,8 @@ def register(sub):
     p.add_argument("--irregularity-class", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:0")
+    p.add_argument("--cpu-threads", type=int, default=None,
+                   help="host threads of a CPU step (solver.cpu_threads, 1..256; default 1)")
     p.add_argument("--out", default="warptrack-run", help="output directory")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override any case key (repeatable)")
@@ -37,7 +39,8 @@ def run(args) -> int:
                        ("track.temperature_C", args.temperature_c),
                        ("track.fastener_stiffness_kN_per_mm", args.fastener_kN_per_mm),
                        ("irregularity.class", args.irregularity_class), ("irregularity.seed", args.seed),
-                       ("run.device", args.device), ("run.usd", True if args.usd else None)]:
+                       ("run.device", args.device), ("solver.cpu_threads", args.cpu_threads),
+                       ("run.usd", True if args.usd else None)]:
         if value is not None:
             overrides[key] = value
     try:
