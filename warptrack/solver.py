@@ -7,11 +7,13 @@ allocation, so a loop of steps can be captured into a CUDA graph.
 
 from __future__ import annotations
 
+import itertools
 import math
 import weakref
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import warp as wp
@@ -86,8 +88,8 @@ class SolverConfig:
         cpu_threads: host threads one step's force kernels run on, on the CPU device [-], 1 to
             :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
             that makes it; with N > 1 every element group is cut into N slices of its element
-            list, launched from a pool of N threads beside the node forces (the CPU twin of
-            ``streams``), joined, then the integrator in N node ranges. The kernels write disjoint
+            list, launched from the stepping thread and a pool of N − 1 more beside the node
+            forces (the CPU twin of ``streams``), joined, then the integrator in N node ranges. The kernels write disjoint
             outputs (each element its own corners, the node forces the nodal buffers, each
             integrator thread its nodes), so the results are the same bits as with 1. Effective
             only on the CPU with the ``"gather"`` assembly (:attr:`ExplicitSolver.cpu_threads_used`);
@@ -511,7 +513,7 @@ class ExplicitSolver:
             for prony, ids in model.hex_groups:
                 self._cpu_slices += [[(prony, ids[a:b])] for a, b in cuts(ids.shape[0])]
             self._cpu_node_slices = cuts(N)
-            self._cpu_pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="warptrack-step")
+            self._cpu_pool = ThreadPoolExecutor(max_workers=n - 1, thread_name_prefix="warptrack-step")
             weakref.finalize(self, self._cpu_pool.shutdown, wait=False)
 
     @property
@@ -652,16 +654,35 @@ class ExplicitSolver:
             ext.advance(model, state_in, state_out, control, dt)
 
     def _cpu_step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
-        """A CPU step's force stages and integrator on the thread pool (:attr:`SolverConfig.cpu_threads`):
-        the node forces and every slice of the element groups, joined; then the integrator's node
-        slices, joined. Each task runs its launches one after another on its thread."""
-        pool = self._cpu_pool
-        tasks = [pool.submit(self.eval_node_forces, state_in, state_out, control, dt)]
-        tasks += [pool.submit(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
-                              None, groups) for groups in self._cpu_slices]
-        _join(tasks)
-        _join([pool.submit(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
-                           state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices])
+        """A CPU step's force stages and integrator on N host threads (:attr:`SolverConfig.cpu_threads`):
+        the node forces and every slice of the element groups, then the integrator's node ranges,
+        each stage shared out by :meth:`_cpu_share` and joined before the next."""
+        self._cpu_share([partial(self.eval_node_forces, state_in, state_out, control, dt)]
+                        + [partial(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
+                                   None, groups) for groups in self._cpu_slices])
+        self._cpu_share([partial(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
+                                 state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices])
+
+    def _cpu_share(self, tasks: list) -> None:
+        """Run ``tasks`` on the calling thread and the pool's N − 1 threads, each taking the next
+        task not yet taken (in list order, the longest first) until none is left; returns when all
+        have ended. The first error is raised once every thread has stopped (a Ctrl-C or a failing
+        launch leaves no kernel running behind it)."""
+        order = itertools.count()  # next() on it is atomic under the GIL
+
+        def drain():
+            for i in order:
+                if i >= len(tasks):
+                    return
+                tasks[i]()
+
+        helpers = [self._cpu_pool.submit(drain) for _ in range(self.config.cpu_threads - 1)]
+        try:
+            drain()
+        except BaseException:
+            futures_wait(helpers)
+            raise
+        _join(helpers)
 
     # -- energies ----------------------------------------------------------------------------
     def energies(self, state: State) -> dict[str, float]:
