@@ -665,9 +665,9 @@ class ExplicitSolver:
 
     def _cpu_share(self, tasks: list) -> None:
         """Run ``tasks`` on the calling thread and the pool's N − 1 threads, each taking the next
-        task not yet taken (in list order; the step lists its longest, the node forces, first) until none is left; returns when all
-        have ended. The first error is raised once every thread has stopped (a Ctrl-C or a failing
-        launch leaves no kernel running behind it)."""
+        task not yet taken (in list order; the step lists its longest, the node forces, first)
+        until none is left; returns when all have ended. The first error is raised once every
+        thread has stopped (a Ctrl-C or a failing launch leaves no kernel running behind it)."""
         order = itertools.count()  # next() on it is atomic under the GIL
 
         def drain():
