@@ -89,11 +89,12 @@ class SolverConfig:
             :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
             that makes it; with N > 1 every element group is cut into N slices of its element
             list, launched from the stepping thread and a pool of N − 1 more beside the node
-            forces (the CPU twin of ``streams``), joined, then the integrator in N node ranges. The kernels write disjoint
-            outputs (each element its own corners, the node forces the nodal buffers, each
-            integrator thread its nodes), so the results are the same bits as with 1. Effective
-            only on the CPU with the ``"gather"`` assembly (:attr:`ExplicitSolver.cpu_threads_used`);
-            the static solves (the preload) stay on one thread.
+            forces (the CPU twin of ``streams``), joined, then the integrator in N node ranges.
+            The kernels write disjoint outputs (each element its own corners, the node forces the
+            nodal buffers, each integrator thread its nodes), so the results are the same bits as
+            with 1. Effective only on the CPU with the ``"gather"`` assembly
+            (:attr:`ExplicitSolver.cpu_threads_used`); the static solves (the preload) stay on
+            one thread.
     """
 
     hourglass: str = "stiffness"
@@ -450,17 +451,6 @@ def dashpot_rates(model: Model) -> np.ndarray:
     return lam * model.host["node_free"]
 
 
-def _join(tasks) -> None:
-    """Wait for the thread pool's ``tasks``; the first error is raised once every task has ended
-    (a Ctrl-C or a failing launch leaves no kernel running behind it)."""
-    try:
-        for task in tasks:
-            task.result()
-    except BaseException:
-        futures_wait(tasks)
-        raise
-
-
 class ExplicitSolver:
     """Explicit central-difference solver over a :class:`Model`."""
 
@@ -679,10 +669,10 @@ class ExplicitSolver:
         helpers = [self._cpu_pool.submit(drain) for _ in range(self.config.cpu_threads - 1)]
         try:
             drain()
-        except BaseException:
+        finally:
             futures_wait(helpers)
-            raise
-        _join(helpers)
+        for helper in helpers:
+            helper.result()  # re-raises a helper's error
 
     # -- energies ----------------------------------------------------------------------------
     def energies(self, state: State) -> dict[str, float]:
