@@ -91,15 +91,19 @@ def test_host_static_solve_matches_solver(device):
     assert np.abs(ub).max() > 1e-4  # the load did something (~0.6 mm)
     np.testing.assert_allclose(uc, ub, rtol=0, atol=1e-4 * np.abs(ub).max())
     np.testing.assert_array_equal(m.node_f_const.numpy(), 0.0)  # restored after the solve
+    with pytest.raises(ValueError, match="preconditioner must be 'jacobi' or 'amg'"):
+        host_static_solve(sol, a, c, GRAVITY, loads, preconditioner="ilu")
 
 
-def test_host_static_solve_viscoelastic_track(device):
+@pytest.mark.parametrize("preconditioner", ["jacobi", "amg"])
+def test_host_static_solve_viscoelastic_track(device, preconditioner):
     """With the CA mortar's Prony series (long-term moduli at dt = inf) the host CG, used on the
     CPU for models too large for the direct LU, gives the solver's own fully relaxed solve (direct
-    LU on the CPU, CG on a GPU): a 3-slab coarse track under self-weight. Tolerance as in the
-    elastic case (both stop at a relative residual 1e-7 with a float32 operator: 1e-4 of the
-    peak); a material acting with its instantaneous modulus would change the CA mortar's
-    compression by the Prony weight (O(10 %)). No Prony history is left."""
+    LU on the CPU, CG on a GPU): a 3-slab coarse track under self-weight, with the Jacobi and
+    with the smoothed-aggregation (AMG) preconditioner. Tolerance as in the elastic case (both
+    stop at a relative residual 1e-7 with a float32 operator: 1e-4 of the peak); a material
+    acting with its instantaneous modulus would change the CA mortar's compression by the Prony
+    weight (O(10 %)). No Prony history is left."""
     import warnings
 
     from warptrack.track.geometry import TrackGeometry
@@ -114,7 +118,8 @@ def test_host_static_solve_viscoelastic_track(device):
     a, b, c = m.state(), m.state(), m.state()
     solve_static_with_loads(sol, a, b, GRAVITY, None, tol=1e-7, method="solver")
     c.hex_prony.fill_(1.0)  # must be cleared
-    host_static_solve(sol, a, c, GRAVITY, None, tol=1e-7)
+    info = host_static_solve(sol, a, c, GRAVITY, None, tol=1e-7, preconditioner=preconditioner)
+    assert info["residual"] <= info["tolerance"]
     ub, uc = b.node_u.numpy(), c.node_u.numpy()
     assert np.abs(ub).max() > 1e-4  # self-weight settlement (~1 mm)
     np.testing.assert_allclose(uc, ub, rtol=0, atol=1e-4 * np.abs(ub).max())

@@ -62,10 +62,12 @@ class Case:
             numbers whatever the count); ``SolverConfig.cpu_threads``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
-            ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG; on a GPU the device CG, refined
-            in mixed precision), "cg" (the device's float32 CG), "host" (CG with float64 vector
-            algebra on the host, the operator on the device) or "direct" (sparse LU on the host,
-            exact; memory grows fast with the model).
+            ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG, AMG-preconditioned from
+            ``coupling.AMG_MIN_DOFS`` DOFs; on a GPU the device CG, refined in mixed precision),
+            "cg" (the device's float32 CG), "host" (CG with float64 vector algebra on the host,
+            the operator on the device, Jacobi preconditioner), "amg" (the same CG with a
+            smoothed-aggregation multigrid preconditioner, ``warptrack.amg``) or "direct" (sparse
+            LU on the host, exact; memory grows fast with the model).
         device: Warp device ("cpu", "cuda", "cuda:0").
         record_every: history sampling interval in steps, ≥ 1.
         checkpoint_every: checkpoint interval [s] of wall time, ≥ 0 (0: no checkpoints).
@@ -152,7 +154,7 @@ class Case:
         one_of("solver.hourglass", self.hourglass, tuple(m for m in HOURGLASS_MODES if m != "none"))
         if not (0 < self.safety_factor <= 1):
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
-        one_of("run.preload_method", self.preload_method, ("auto", "cg", "host", "direct"))
+        one_of("run.preload_method", self.preload_method, ("auto", "cg", "host", "amg", "direct"))
         one_of("solver.force_assembly", self.force_assembly, FORCE_ASSEMBLY_MODES)
         one_of("solver.streams", self.streams, STREAM_COUNTS)
         if self.short_spring_entries not in range(0, SHORT_SPRING_ENTRIES_MAX + 1):

@@ -255,6 +255,11 @@ def static_on_rail(system: VehicleSystem, rail_z):
 
 
 # -- static solves with extra loads ---------------------------------------------------------------
+AMG_MIN_DOFS = 20_000
+"""From this many DOFs (3 × nodes) the automatic CPU preload uses the AMG-preconditioned host CG
+instead of the Jacobi one (``benchmarks/preload_check.py --methods host amg`` measures both)."""
+
+
 def solve_static_with_loads(solver, state_in, state_out, control, node_loads=None, *,
                             tol: float = 1e-7, method: str = "auto"):
     """Fully relaxed static solve (``dt = inf``) with extra nodal loads ``node_loads`` [N]
@@ -262,9 +267,11 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
 
     ``method``: ``"solver"`` = ``solver.solve_static`` (its own automatic choice);
     ``"cg"``/``"direct"`` = ``solver.solve_static`` with that method; ``"host"`` =
-    :func:`host_static_solve` (the same CG with numpy vector algebra, the CPU work-around);
-    ``"auto"`` = on CPU devices the host CG, except for viscoelastic models small enough for the
-    solver's direct LU (:data:`warptrack.solver.DIRECT_MAX_DOFS`); the solver on GPUs.
+    :func:`host_static_solve` (the same CG with numpy vector algebra, the CPU work-around, Jacobi
+    preconditioner); ``"amg"`` = the host CG with the smoothed-aggregation preconditioner;
+    ``"auto"`` = on CPU devices the host CG (AMG from :data:`AMG_MIN_DOFS` DOFs, Jacobi below),
+    except for viscoelastic models small enough for the solver's direct LU
+    (:data:`warptrack.solver.DIRECT_MAX_DOFS`); the solver on GPUs.
 
     Work-around: ``solve_static`` does not see extensions, so the loads are added to
     ``model.node_f_const`` for its solve and the original is restored afterwards (the model is
@@ -274,12 +281,16 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
         from .solver import auto_static_method
 
         direct = model.prony_history_count and auto_static_method(model) == "direct"
-        method = "host" if (model.device.is_cpu and not direct) else "solver"
-    if method == "host":
-        return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol)
+        if model.device.is_cpu and not direct:
+            method = "amg" if 3 * model.node_count >= AMG_MIN_DOFS else "host"
+        else:
+            method = "solver"
+    if method in ("host", "amg"):
+        return host_static_solve(solver, state_in, state_out, control, node_loads, tol=tol,
+                                 preconditioner="jacobi" if method == "host" else "amg")
     if method not in ("solver", "cg", "direct"):
-        raise ValueError(f"solve_static_with_loads: method must be 'auto', 'host', 'solver', 'cg' "
-                         f"or 'direct', got {method!r}")
+        raise ValueError(f"solve_static_with_loads: method must be 'auto', 'host', 'amg', 'solver', "
+                         f"'cg' or 'direct', got {method!r}")
     how = "auto" if method == "solver" else method
     if node_loads is None or not np.any(node_loads):
         return solver.solve_static(state_in, state_out, control, dt=math.inf, tol=tol, method=how)
@@ -727,10 +738,15 @@ class MovingLoad:
 
 # -- host-side CG for CPU devices -----------------------------------------------------------------
 def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, tol: float = 1e-7,
-                      maxiter: int | None = None) -> dict:
+                      maxiter: int | None = None, preconditioner: str = "jacobi") -> dict:
     """The fully relaxed (dt = inf) static solve of ``ExplicitSolver.solve_static``, with the
-    vector algebra of the Jacobi-preconditioned CG in numpy (float64) and the operator on the
-    solver's own kernels; extra nodal loads ``node_loads`` [N] ([node_count, 3]).
+    vector algebra of the preconditioned CG in numpy (float64) and the operator on the solver's
+    own kernels; extra nodal loads ``node_loads`` [N] ([node_count, 3]).
+
+    ``preconditioner``: ``"jacobi"`` (the solver's inverse diagonal) or ``"amg"`` (one V-cycle of
+    the smoothed-aggregation hierarchy of ``solver.amg_hierarchy()``, :mod:`warptrack.amg`, built
+    from the assembled stiffness once per solver: tens to hundreds of iterations where Jacobi
+    takes thousands on a track model).
 
     Work-around for CPU devices: ``warp.optim.linear.cg`` reduces its dot products with tile
     kernels that cost ~30 ms per call on the CPU (Warp 1.19), 30× the operator, so a rail solve
@@ -771,11 +787,24 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     u0 = state_in.displacement()
     # the residual at u0 = float32 part + remainder (u0 is what the solution is added to)
     r = (neg_internal(u_dev=state_in.node_u, u_lo=state_in.node_u_lo) + f_ext) * free
-    dinv = solver._jacobi_inverse().numpy().astype(np.float64)
+    if preconditioner == "jacobi":
+        dinv = solver._jacobi_inverse().numpy().astype(np.float64)
+
+        def precondition(res):
+            return dinv * res
+    elif preconditioner == "amg":
+        hierarchy, dofs = solver.amg_hierarchy()
+
+        def precondition(res):
+            z_flat = np.zeros(3 * N)
+            z_flat[dofs] = hierarchy.apply(res.reshape(-1)[dofs])
+            return z_flat.reshape(N, 3)
+    else:
+        raise ValueError(f"host_static_solve: preconditioner must be 'jacobi' or 'amg', got {preconditioner!r}")
     b_norm = np.linalg.norm(r)
     atol = tol * max(b_norm, 1e-300)
     du = np.zeros((N, 3))
-    z = dinv * r
+    z = precondition(r)
     p = z.copy()
     rz = np.vdot(r, z)
     it = 0
@@ -787,7 +816,7 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
         du += alpha * p
         r -= alpha * Ap
         res = np.linalg.norm(r)
-        z = dinv * r
+        z = precondition(r)
         rz_new = np.vdot(r, z)
         p = z + (rz_new / rz) * p
         rz = rz_new
@@ -797,4 +826,5 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     state_out.node_v.zero_()
     if model.prony_history_count:
         state_out.hex_prony.zero_()
-    return {"iterations": it, "residual": float(res), "tolerance": float(atol)}
+    return {"iterations": it, "residual": float(res), "tolerance": float(atol),
+            "method": "host" if preconditioner == "jacobi" else "amg"}

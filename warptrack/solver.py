@@ -896,6 +896,24 @@ class ExplicitSolver:
         return wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=maxiter or min(20 * N, 50_000), M=Minv,
                       check_every=25, use_cuda_graph=d.is_cuda)
 
+    def amg_hierarchy(self):
+        """The smoothed-aggregation hierarchy (:mod:`warptrack.amg`) of the fully relaxed
+        (dt = inf) stiffness on the free DOFs, and those DOFs' ids (3·node + axis); built on the
+        first call from the host assembly of :mod:`warptrack.static` (the viscous hourglass
+        mode's static stiffness is the stiffness mode's, as in the direct solve), then cached."""
+        key = self.config.hourglass
+        cache = getattr(self, "_amg_cache", None)
+        if cache is None or cache[0] != key:
+            from .amg import build_hierarchy
+            from .static import assemble_stiffness
+
+            hg = "stiffness" if key == "viscous" else key
+            K = assemble_stiffness(self.model, hg, math.inf)
+            dofs = np.flatnonzero(self.model.host["node_free"].ravel() > 0)
+            hierarchy = build_hierarchy(K[dofs][:, dofs], self.model.mesh.nodes, dofs)
+            self._amg_cache = cache = (key, hierarchy, dofs)
+        return cache[1], cache[2]
+
     def _jacobi_inverse(self) -> wp.array:
         """Inverse diagonal of the instantaneous stiffness (Jacobi preconditioner), cached."""
         if getattr(self, "_diag_inv", None) is not None:
