@@ -257,7 +257,13 @@ def static_on_rail(system: VehicleSystem, rail_z):
 # -- static solves with extra loads ---------------------------------------------------------------
 AMG_MIN_DOFS = 20_000
 """From this many DOFs (3 × nodes) the automatic CPU preload uses the AMG-preconditioned host CG
-instead of the Jacobi one (``benchmarks/preload_check.py --methods host amg`` measures both)."""
+instead of the Jacobi one (``benchmarks/preload_check.py --methods host amg`` measures both).
+A judgement between two measured ends (this workstation's CPU): a rail on fasteners of 10,395
+DOFs converges in 20 Jacobi iterations (0.1 s) against AMG's 12 (1.3 s, mostly the build),
+while the track models take thousands (3-slab coarse track, 8,280 DOFs: 21,570 Jacobi
+iterations against AMG's 309 for the preload's two solves; the 21-slab coarse track, 54,348
+DOFs, self-weight with the assembled operator and the stiffness hourglass: 15,011 against 196).
+Every track model at or above the threshold is preloaded by the direct LU or by AMG."""
 
 
 def solve_static_with_loads(solver, state_in, state_out, control, node_loads=None, *,
