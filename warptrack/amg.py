@@ -2,10 +2,11 @@
 
 The static solves of the gravity preload run on the host for CPU devices. Jacobi-preconditioned CG
 needs thousands of iterations on a track model, whose stiffness spans steel rails, springs, CA
-mortar and soft soil over a long, thin domain (its condition number grows with the model's length
-squared), and the direct LU's memory grows too fast beyond ~3·10⁵ DOFs. A smoothed-aggregation
-AMG V-cycle (Vaněk, Mandel & Brezina, Computing 56, 1996) keeps the iteration count nearly
-independent of the model's size.
+mortar and soft soil over a long, thin domain, and the direct LU's memory grows too fast beyond
+~3·10⁵ DOFs. A smoothed-aggregation AMG V-cycle (Vaněk, Mandel & Brezina, Computing 56, 1996)
+keeps the iteration count from growing much with the model: on the coarse track's self-weight
+(assembled operator, stiffness hourglass) Jacobi took 5,579 iterations on 3 slabs and 15,011 on
+21, this preconditioner 160 and 196 (degree-3 smoothing; benchmarks/NOTES.md §22).
 
 The hierarchy is built from the assembled stiffness of :mod:`warptrack.static` restricted to the
 free DOFs, with the six rigid-body modes as the near-null space:
@@ -189,6 +190,9 @@ def chebyshev(A, dinv, b, x, lo: float, hi: float, degree: int):
 
 @dataclass
 class Level:
+    """One level: its matrix ``A``, inverse diagonal ``dinv``, the smoother's eigenvalue
+    interval [``lo``, ``hi``] of D⁻¹A [-], and the prolongator ``P`` to it from the next
+    coarser level with ``R`` = Pᵀ (None on the coarsest)."""
     A: sp.csr_matrix
     dinv: np.ndarray
     lo: float
@@ -202,7 +206,7 @@ class Hierarchy:
     """A smoothed-aggregation hierarchy; :meth:`apply` is one V-cycle (an SPD approximation of
     A⁻¹). ``levels[0].A`` is the matrix it was built from."""
     levels: list[Level]
-    coarse_factor: tuple = field(repr=False, default=None)
+    coarse_factor: object = field(repr=False, default=None)  # cho_factor's pair, or a SuperLU
     coarse_dense: bool = True
 
     @property
