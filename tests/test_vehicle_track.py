@@ -95,6 +95,28 @@ def test_host_static_solve_matches_solver(device):
         host_static_solve(sol, a, c, GRAVITY, loads, preconditioner="ilu")
 
 
+def test_auto_static_method_takes_amg_from_its_threshold(device, monkeypatch):
+    """``solve_static_with_loads(method="auto")`` on a CPU: an elastic model below
+    ``coupling.AMG_MIN_DOFS`` gets the Jacobi host CG, at or above it the AMG one (the threshold
+    lowered to this 675-DOF rail to test the switch); on a GPU the solver's own CG. Both answers
+    agree to the CG tolerance (1e-4 of the peak, as above)."""
+    from warptrack import coupling
+
+    rm = build_rail(bays=6, section="block", per_bay=4, pad_stiffness=PAD_K, device=device)
+    m = rm.model
+    sol = ExplicitSolver(m)
+    a, b, c = m.state(), m.state(), m.state()
+    low = solve_static_with_loads(sol, a, b, GRAVITY, None, tol=1e-7)
+    monkeypatch.setattr(coupling, "AMG_MIN_DOFS", 3 * m.node_count)
+    high = solve_static_with_loads(sol, a, c, GRAVITY, None, tol=1e-7)
+    if m.device.is_cpu:
+        assert (low["method"], high["method"]) == ("host", "amg")
+    else:
+        assert "amg" not in (low.get("method"), high.get("method"))
+    ub = b.node_u.numpy()
+    np.testing.assert_allclose(c.node_u.numpy(), ub, rtol=0, atol=1e-4 * np.abs(ub).max())
+
+
 @pytest.mark.parametrize("preconditioner", ["jacobi", "amg"])
 def test_host_static_solve_viscoelastic_track(device, preconditioner):
     """With the CA mortar's Prony series (long-term moduli at dt = inf) the host CG, used on the
