@@ -268,9 +268,8 @@ def build_hierarchy(A: sp.spmatrix, coords: np.ndarray, dofs: np.ndarray, *,
         P = T - (4.0 / (3.0 * rho)) * sp.diags(dinv) @ (A @ T)
         P = sp.csr_matrix(P)
         lv.P, lv.R = P, sp.csr_matrix(P.T)
-        A = sp.csr_matrix(lv.R @ (A @ P))
-        A = 0.5 * (A + A.T)  # remove the rounding asymmetry of the triple product
-        A = sp.csr_matrix(A)
+        A = lv.R @ (A @ P)
+        A = sp.csr_matrix(0.5 * (A + A.T))  # without the triple product's rounding asymmetry
         count = n_agg
     last = levels[-1]
     last.P = last.R = None

@@ -864,18 +864,25 @@ class ExplicitSolver:
         s["du"].assign((u64 - u_in).astype(np.float32))
         return iters, resid, rounds
 
+    def _free_stiffness(self, dt: float):
+        """The host-assembled stiffness (:mod:`warptrack.static`) of the step dt [s] restricted to
+        the free DOFs, and those DOFs' ids (3·node + axis). The viscous hourglass mode resists no
+        static load, so its static stiffness is the stiffness mode's."""
+        from .static import assemble_stiffness
+
+        hg = "stiffness" if self.config.hourglass == "viscous" else self.config.hourglass
+        K = assemble_stiffness(self.model, hg, dt)
+        free = np.flatnonzero(self.model.host["node_free"].ravel() > 0)
+        return K[free][:, free], free
+
     def _direct_solve(self, rhs: np.ndarray, dt: float) -> np.ndarray:
         from scipy.sparse.linalg import splu
-
-        from .static import assemble_stiffness
 
         key = (dt, self.config.hourglass)
         cache = getattr(self, "_lu_cache", None)
         if cache is None or cache[0] != key:
-            hg = "stiffness" if self.config.hourglass == "viscous" else self.config.hourglass
-            K = assemble_stiffness(self.model, hg, dt)
-            free = np.flatnonzero(self.model.host["node_free"].ravel() > 0)
-            lu = splu(K[free][:, free].tocsc(), permc_spec="COLAMD")
+            K, free = self._free_stiffness(dt)
+            lu = splu(K.tocsc(), permc_spec="COLAMD")
             self._lu_cache = cache = (key, free, lu)
         _, free, lu = cache
         x = np.zeros_like(rhs)
@@ -899,18 +906,14 @@ class ExplicitSolver:
     def amg_hierarchy(self):
         """The smoothed-aggregation hierarchy (:mod:`warptrack.amg`) of the fully relaxed
         (dt = inf) stiffness on the free DOFs, and those DOFs' ids (3·node + axis); built on the
-        first call from the host assembly of :mod:`warptrack.static` (the viscous hourglass
-        mode's static stiffness is the stiffness mode's, as in the direct solve), then cached."""
+        first call from :meth:`_free_stiffness` (as the direct solve), then cached."""
         key = self.config.hourglass
         cache = getattr(self, "_amg_cache", None)
         if cache is None or cache[0] != key:
             from .amg import build_hierarchy
-            from .static import assemble_stiffness
 
-            hg = "stiffness" if key == "viscous" else key
-            K = assemble_stiffness(self.model, hg, math.inf)
-            dofs = np.flatnonzero(self.model.host["node_free"].ravel() > 0)
-            hierarchy = build_hierarchy(K[dofs][:, dofs], self.model.mesh.nodes, dofs)
+            K, dofs = self._free_stiffness(math.inf)
+            hierarchy = build_hierarchy(K, self.model.mesh.nodes, dofs)
             self._amg_cache = cache = (key, hierarchy, dofs)
         return cache[1], cache[2]
 
