@@ -245,7 +245,8 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     rec2 = Recorder(model, probes, 100)
     first = run_loop(solver, Control(), a, b, dt, 200, rec2, 10, tmp_path, 0.0, progress=False)
     save_checkpoint(tmp_path / "checkpoint.npz", first["steps_done"], first["state"], rec2.to_numpy())
-    step, saved, hist = load_checkpoint(tmp_path / "checkpoint.npz")
+    step, saved, hist, extras = load_checkpoint(tmp_path / "checkpoint.npz")
+    assert extras == {}
     c, d = model.state(), model.state()
     c.load_numpy(saved)
     rec3 = Recorder(model, probes, 100)
@@ -256,6 +257,49 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
     # a history with other columns (a run with other probes) is refused, not misread
     with pytest.raises(ValueError, match="checkpoint history has 4 columns, this run records 3"):
         rec3.restore(np.zeros((5, 4)))
+
+
+def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path, monkeypatch):
+    """`warptrack run --resume` after a Ctrl-C: the checkpoint carries the preload's result (the
+    self-weight reference and the solve reports) and the energy samples, so the resume solves no
+    preload (on a large CPU model the preload is the long part: 40 min for the fine preset's 21
+    slabs) and the run ends bit for bit as the uninterrupted one (Warp CPU launches are
+    deterministic): the same histories, the same maxima and the same energy balance, whose
+    baseline is the first run's preloaded state, not the checkpoint's."""
+    from warptrack import runner, scenario
+
+    out = tmp_path / "stopped"
+    chunk_call = runner.ChunkRunner.__call__
+    calls = [0]
+
+    def interrupted(self, a, b, k):
+        calls[0] += 1
+        if calls[0] == 8:  # Ctrl-C in the middle of the run
+            raise KeyboardInterrupt
+        return chunk_call(self, a, b, k)
+
+    monkeypatch.setattr(runner.ChunkRunner, "__call__", interrupted)
+    assert main(["run", "--out", str(out), *SMALL]) == 1  # a run that did not complete
+    first = json.loads((out / "summary.json").read_text())
+    assert first["status"] == "interrupted" and 0 < first["steps_done"] < first["steps"]
+    monkeypatch.setattr(runner.ChunkRunner, "__call__", chunk_call)
+
+    def no_preload(*args, **kwargs):
+        raise AssertionError("the resume solved the preload again")
+
+    monkeypatch.setattr(scenario, "preload", no_preload)
+    assert main(["run", "--out", str(out), *SMALL, "--resume"]) == 0
+    resumed = json.loads((out / "summary.json").read_text())
+    straight = json.loads((run_dir / "summary.json").read_text())
+    assert resumed["status"] == "completed" and resumed["preload_kept"] and not straight["preload_kept"]
+    np.testing.assert_array_equal(np.load(out / "histories.npz")["data"], np.load(run_dir / "histories.npz")["data"])
+    for k in SUMMARY_KEYS:
+        assert resumed[k] == straight[k], k
+    assert resumed["preload_solves"] == straight["preload_solves"]
+    assert resumed["preload_wheel_loads_kN"] == straight["preload_wheel_loads_kN"]
+    assert resumed["energy"]["initial"] == straight["energy"]["initial"]
+    assert resumed["energy"]["final"] == straight["energy"]["final"]
+    assert not (out / "checkpoint.npz").exists()
 
 
 def test_weighted_stress_probe_records_the_weighted_sum(device):

@@ -182,17 +182,22 @@ def node_set_of(model, node: int) -> str:
 CHECKPOINT_FORMAT = 3
 
 
-def save_checkpoint(path: Path, step: int, state, history: np.ndarray) -> None:
+def save_checkpoint(path: Path, step: int, state, history: np.ndarray, extras: dict | None = None) -> None:
+    """Write the state after ``step`` steps, the probe history and ``extras`` (name → array: what
+    a resume needs besides the state, e.g. the preload's result) to ``path`` (atomically)."""
     data = {f"state/{k}": v for k, v in state.to_numpy().items()}
     data["format"] = np.array(CHECKPOINT_FORMAT)
     data["step"] = np.array(step)
     data["history"] = history
+    data.update({f"extra/{k}": np.asarray(v) for k, v in (extras or {}).items()})
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **data)
     tmp.replace(path)
 
 
 def load_checkpoint(path: Path):
+    """(step, state arrays, probe history, extras) of a checkpoint written by :func:`save_checkpoint`;
+    a checkpoint of another state layout is refused."""
     with np.load(path) as f:
         fmt = int(f["format"]) if "format" in f.files else 1
         if fmt != CHECKPOINT_FORMAT:
@@ -200,7 +205,8 @@ def load_checkpoint(path: Path):
                              f"{CHECKPOINT_FORMAT} only (its state layout differs: Prony histories, springs): "
                              "rerun without --resume")
         state = {k[len("state/"):]: f[k] for k in f.files if k.startswith("state/")}
-        return int(f["step"]), state, f["history"]
+        extras = {k[len("extra/"):]: f[k] for k in f.files if k.startswith("extra/")}
+        return int(f["step"]), state, f["history"], extras
 
 
 class ChunkRunner:
@@ -249,7 +255,8 @@ class ChunkRunner:
 
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,
              record_every: int, out: Path, checkpoint_every: float, start_step: int = 0,
-             progress: bool = True, energy_check=None, on_record=None, graph: bool = True) -> dict:
+             progress: bool = True, energy_check=None, on_record=None, graph: bool = True,
+             checkpoint_extras=None) -> dict:
     """Step ``steps`` times from ``start_step``; returns {status, steps_done, wall_s, final state}.
 
     Steps go in chunks of ``record_every``, each followed by a probe record (:class:`ChunkRunner`;
@@ -257,7 +264,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
 
     ``energy_check(state) -> str | None`` is called at each health check (about once a second of
     wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
-    after each probe record (snapshots).
+    after each probe record (snapshots). ``checkpoint_extras() -> dict`` gives the extras each
+    checkpoint carries (:func:`save_checkpoint`).
     """
     model = solver.model
     bar = None
@@ -299,7 +307,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
                         raise RunError(f"runaway energy at step {n} (t = {n * dt:.6g} s): {msg}")
             if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
                 t_ckpt = now
-                save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy())
+                save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
+                                checkpoint_extras() if checkpoint_extras else None)
     except KeyboardInterrupt:
         status, error = "interrupted", "interrupted by the user (Ctrl-C)"
     except RunError as exc:
@@ -308,7 +317,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
         if bar is not None:
             bar.close()
     if status != "completed":
-        save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy())
+        save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
+                        checkpoint_extras() if checkpoint_extras else None)
     return {"status": status, "error": error, "steps_done": n, "wall_s": time.perf_counter() - t_wall0,
             "state": a}
 
@@ -356,7 +366,8 @@ def _energy_sampler(solver):
 
 
 def energy_report(samples: list[dict]) -> dict:
-    """Energy balance of the run from the sampled accounts (changes since the first sample)."""
+    """Energy balance of the run from the sampled accounts (changes since the first sample, the
+    preloaded state's: ``initial``; ``final`` the last sample) [J]."""
     if len(samples) < 2:
         return {}
     base = samples[0]
@@ -368,8 +379,19 @@ def energy_report(samples: list[dict]) -> dict:
         "hourglass_to_internal": hourglass / internal,
         "balance_error_to_work": max(abs(x["balance"]) for x in d) / scale,
         "samples": len(samples),
+        "initial": {k: float(v) for k, v in base.items()},
         "final": {k: float(v) for k, v in samples[-1].items()},
     }
+
+
+def _kept_preload(extras: dict) -> dict | None:
+    """The preload a checkpoint carries ({seconds, loads, solves, u_reference}), or None for a
+    checkpoint written without it (then a resume solves the preload again)."""
+    if "preload_u_reference" not in extras or "preload_json" not in extras:
+        return None
+    info = json.loads(str(extras["preload_json"]))
+    return {"seconds": info["seconds"], "info": {"loads": np.asarray(info["loads"]), "solves": info["solves"]},
+            "u_reference": np.asarray(extras["preload_u_reference"], dtype=np.float64)}
 
 
 def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = False, progress: bool = False,
@@ -411,17 +433,32 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     ca_hexes = model.mesh.hex_set("ca_mortar")
     recorder = Recorder(model, sc.probes, rows_cap, sc.extras, envelope_hexes=ca_hexes)
     start_step = 0
+    ckpt = load_checkpoint(out / "checkpoint.npz") if resume and (out / "checkpoint.npz").exists() else None
+    kept = _kept_preload(ckpt[3]) if ckpt is not None else None
     t0 = time.perf_counter()
-    pre = sc_mod.preload(sc, a)
-    t_preload = time.perf_counter() - t0
+    if kept is not None:  # the checkpoint's state is preloaded already: only the references
+        pre, t_preload = kept["info"], kept["seconds"]
+        sc_mod.restore_preload(sc, kept["u_reference"])
+        echo(f"preload of the first run kept ({t_preload:.1f} s then)")
+    else:
+        pre = sc_mod.preload(sc, a)
+        t_preload = time.perf_counter() - t0
     u_ref = sc.vehicle.node_u_reference
-    if resume and (out / "checkpoint.npz").exists():
-        start_step, saved, hist = load_checkpoint(out / "checkpoint.npz")
+    check, samples = _energy_sampler(sc.solver)
+    if ckpt is not None:
+        start_step, saved, hist, extras = ckpt
         a.load_numpy(saved)
         recorder.restore(hist)
+        if "energy_json" in extras:  # the balance keeps the first run's baseline
+            samples.extend(json.loads(str(extras["energy_json"])))
         echo(f"resuming at step {start_step}")
     b.assign(a)
-    check, samples = _energy_sampler(sc.solver)
+    pre_record = {"seconds": t_preload, "loads": np.atleast_1d(pre.get("loads", [])).tolist(),
+                  "solves": [dict(x) for x in pre.get("solves", [])]}
+
+    def checkpoint_extras():
+        return {"preload_u_reference": u_ref, "preload_json": json.dumps(pre_record, default=float),
+                "energy_json": json.dumps(samples, default=float)}
     # compile before timing: one step on copies; its energies (the element energies of the
     # preloaded state: a static solve does not write them) are the balance's baseline
     t0 = time.perf_counter()
@@ -461,7 +498,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
-                    graph=case.cuda_graph)
+                    graph=case.cuda_graph, checkpoint_extras=checkpoint_extras)
     rows = recorder.to_numpy()
     if snaps is not None:
         data = snaps.to_numpy()
@@ -491,6 +528,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "streams_used": sc.solver.streams_used,
         "cpu_threads_used": sc.solver.cpu_threads_used,
         "wall_time_s": time.perf_counter() - t_start, "build_s": sc.build_s, "preload_s": t_preload,
+        "preload_kept": kept is not None,
         "compile_s": t_compile, "dynamic_run_s": loop["wall_s"],
         "ms_per_step": 1e3 * loop["wall_s"] / max(1, loop["steps_done"] - start_step),
         "energy": energy, "hourglass_to_internal": energy.get("hourglass_to_internal"),

@@ -196,6 +196,18 @@ def preload(sc: Scenario, state) -> dict:
     return info
 
 
+def restore_preload(sc: Scenario, u_reference: np.ndarray) -> None:
+    """What :func:`preload` sets besides the state, for a resume whose checkpoint state is already
+    preloaded: the self-weight field ``u_reference`` [m] ([node_count, 3], the displacements the
+    maxima are measured from) and the running speed."""
+    u_reference = np.asarray(u_reference, dtype=np.float64)
+    if u_reference.shape != (sc.model.node_count, 3):
+        raise ValueError(f"checkpoint preload: reference displacement of shape {u_reference.shape}, this model has "
+                         f"{sc.model.node_count} nodes; rerun without --resume")
+    sc.vehicle.node_u_reference = u_reference
+    sc.vehicle.set_speed(sc.case.speed)
+
+
 def lowpass_derivative(t: np.ndarray, y: np.ndarray, cutoff_hz: float = ACCELERATION_CUTOFF_HZ) -> np.ndarray:
     """dy/dt by central differences, low-pass filtered (4th-order Butterworth, zero phase)."""
     from scipy.signal import butter, filtfilt
