@@ -302,6 +302,16 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     assert not (out / "checkpoint.npz").exists()
 
 
+def test_kept_preload_of_another_model_is_refused():
+    """A checkpoint's preload reference of another node count (a checkpoint of another mesh) is
+    refused naming the shapes and the way out, instead of being subtracted from the wrong nodes."""
+    from warptrack.scenario import build_scenario, restore_preload
+
+    sc = build_scenario(load_case(None, {"track.slabs": 3}))
+    with pytest.raises(ValueError, match=rf"shape \(5, 3\), this model has {sc.model.node_count} nodes.*without --resume"):
+        restore_preload(sc, np.zeros((5, 3)))
+
+
 def test_weighted_stress_probe_records_the_weighted_sum(device):
     """A stress probe over several elements records Σ w_e σ_e, a one-element probe that element's
     value exactly, and bad weights are refused naming the probe. The kernel sums the float32
