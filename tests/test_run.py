@@ -8,6 +8,8 @@ CPU launches are deterministic), and a non-finite state stopping the run with th
 
 import json
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -260,29 +262,33 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
 
 
 def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path, monkeypatch):
-    """`warptrack run --resume` after a Ctrl-C: the checkpoint carries the preload's result (the
+    """`warptrack run --resume` after a Ctrl-C: the signal takes effect after the chunk of steps
+    in progress (its steps swap two state buffers: stopped inside it, the checkpoint would hold a
+    mix of steps), and the checkpoint carries the preload's result (the
     self-weight reference and the solve reports) and the energy samples, so the resume solves no
     preload (on a large CPU model the preload is the long part: 40 min for the fine preset's 21
     slabs) and the run ends bit for bit as the uninterrupted one (Warp CPU launches are
     deterministic): the same histories, the same maxima and the same energy balance, whose
     baseline is the first run's preloaded state, not the checkpoint's."""
-    from warptrack import runner, scenario
+    from warptrack import scenario
+    from warptrack.solver import ExplicitSolver
 
     out = tmp_path / "stopped"
-    chunk_call = runner.ChunkRunner.__call__
+    step = ExplicitSolver.step
     calls = [0]
 
-    def interrupted(self, a, b, k):
+    def step_then_ctrl_c(self, *args, **kwargs):
+        step(self, *args, **kwargs)
         calls[0] += 1
-        if calls[0] == 8:  # Ctrl-C in the middle of the run
-            raise KeyboardInterrupt
-        return chunk_call(self, a, b, k)
+        if calls[0] == 76:  # a real SIGINT in the middle of a 10-step chunk (after step 75)
+            os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(runner.ChunkRunner, "__call__", interrupted)
+    monkeypatch.setattr(ExplicitSolver, "step", step_then_ctrl_c)
     assert main(["run", "--out", str(out), *SMALL]) == 1  # a run that did not complete
     first = json.loads((out / "summary.json").read_text())
-    assert first["status"] == "interrupted" and 0 < first["steps_done"] < first["steps"]
-    monkeypatch.setattr(runner.ChunkRunner, "__call__", chunk_call)
+    assert first["status"] == "interrupted" and first["error"] == "interrupted by the user (Ctrl-C)"
+    assert first["steps_done"] == 80  # the chunk in progress finished (the compile step is call 1)
+    monkeypatch.setattr(ExplicitSolver, "step", step)
 
     def no_preload(*args, **kwargs):
         raise AssertionError("the resume solved the preload again")
@@ -300,6 +306,32 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     assert resumed["energy"]["initial"] == straight["energy"]["initial"]
     assert resumed["energy"]["final"] == straight["energy"]["final"]
     assert not (out / "checkpoint.npz").exists()
+
+
+def test_sigterm_stops_the_run_after_the_chunk_with_a_checkpoint(tmp_path, monkeypatch):
+    """SIGTERM (what a batch system sends before it kills a job) mid-chunk: the run finishes the
+    chunk, stops as interrupted naming the signal and checkpoints that whole step; the SIGTERM
+    handler in place before the run is back afterwards."""
+    from warptrack.model import Control
+
+    model, solver = _small_model()
+    step = type(solver).step
+    calls = [0]
+
+    def step_then_sigterm(self, *args, **kwargs):
+        step(self, *args, **kwargs)
+        calls[0] += 1
+        if calls[0] == 23:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(type(solver), "step", step_then_sigterm)
+    before = signal.getsignal(signal.SIGTERM)
+    a, b = model.state(), model.state()
+    rec = Recorder(model, ProbeSet(), 20)
+    r = run_loop(solver, Control(), a, b, solver.stable_dt(), 100, rec, 10, tmp_path, 0.0, progress=False)
+    assert r["status"] == "interrupted" and r["error"] == "stopped by SIGTERM" and r["steps_done"] == 30
+    assert load_checkpoint(tmp_path / "checkpoint.npz")[0] == 30
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_kept_preload_of_another_model_is_refused():

@@ -2,8 +2,10 @@
 handling, and the run directory (summary.json, histories, resolved case, plots).
 
 A long run loses nothing: checkpoints every ``case.checkpoint_every`` seconds of wall time,
-``resume=True`` continues from the last one, and Ctrl-C or an exception writes what was computed
-(``status`` in summary.json says why it stopped). A non-finite displacement stops the run naming
+``resume=True`` continues from the last one (the preload and the energy baseline kept), and
+Ctrl-C, SIGTERM or an exception writes what was computed (``status`` in summary.json says why it
+stopped); a signal takes effect after the chunk of steps in progress, so the checkpoint holds
+one whole step. A non-finite displacement stops the run naming
 the step, the node and its set.
 """
 
@@ -11,6 +13,8 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +213,43 @@ def load_checkpoint(path: Path):
         return int(f["step"]), state, f["history"], extras
 
 
+class _DeferredStop:
+    """Ctrl-C (SIGINT) or SIGTERM (a batch system's stop) during :func:`run_loop`: noted, and the
+    run stops after the chunk in progress, whose steps swap two state buffers, so that the
+    checkpoint holds one whole step; a second signal stops at once (no checkpoint then). Installs
+    its handlers only in the main thread (Python delivers signals there) and restores the
+    previous ones on exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal = None
+        self._previous = {}
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def message(self) -> str:
+        if self.signal == signal.SIGTERM:
+            return "stopped by SIGTERM"
+        return "interrupted by the user (Ctrl-C)"
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+        return False
+
+
 class ChunkRunner:
     """``k`` explicit steps then one probe record, as kernel launches only.
 
@@ -284,32 +325,40 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
     n = start_step
     a, b = state_a, state_b
     chunk_runner = ChunkRunner(solver, control, dt, recorder, graph)
+    whole = True  # the state and the history hold step n (no chunk cut short)
+    stop = _DeferredStop()
     try:
-        while n < steps:
-            chunk = min(record_every, steps - n)
-            a, b = chunk_runner(a, b, chunk)
-            n += chunk
-            if on_record is not None:
-                on_record(a, n)
-            now = time.perf_counter()
-            if bar is not None:
-                bar.update(chunk)
-                bar.set_postfix_str(f"t = {n * dt:.4f} s", refresh=False)
-            if now - t_check > 1.0 or n >= steps:
-                t_check = now
-                bad = first_bad_node(model, a)
-                if bad >= 0:
-                    raise RunError(f"non-finite displacement at step {n} (t = {n * dt:.6g} s), node {bad} "
-                                   f"in set(s) {node_set_of(model, bad)}")
-                if energy_check is not None:
-                    msg = energy_check(a)
-                    if msg:
-                        raise RunError(f"runaway energy at step {n} (t = {n * dt:.6g} s): {msg}")
-            if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
-                t_ckpt = now
-                save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
-                                checkpoint_extras() if checkpoint_extras else None)
-    except KeyboardInterrupt:
+        with stop:
+            while n < steps:
+                chunk = min(record_every, steps - n)
+                whole = False
+                a, b = chunk_runner(a, b, chunk)
+                n += chunk
+                whole = True
+                if on_record is not None:
+                    on_record(a, n)
+                now = time.perf_counter()
+                if bar is not None:
+                    bar.update(chunk)
+                    bar.set_postfix_str(f"t = {n * dt:.4f} s", refresh=False)
+                if now - t_check > 1.0 or n >= steps:
+                    t_check = now
+                    bad = first_bad_node(model, a)
+                    if bad >= 0:
+                        raise RunError(f"non-finite displacement at step {n} (t = {n * dt:.6g} s), node {bad} "
+                                       f"in set(s) {node_set_of(model, bad)}")
+                    if energy_check is not None:
+                        msg = energy_check(a)
+                        if msg:
+                            raise RunError(f"runaway energy at step {n} (t = {n * dt:.6g} s): {msg}")
+                if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
+                    t_ckpt = now
+                    save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
+                                    checkpoint_extras() if checkpoint_extras else None)
+                if stop.signal is not None and n < steps:
+                    status, error = "interrupted", stop.message()
+                    break
+    except KeyboardInterrupt:  # a second Ctrl-C, or one outside the main thread's handler
         status, error = "interrupted", "interrupted by the user (Ctrl-C)"
     except RunError as exc:
         status, error = "failed", str(exc)
@@ -317,8 +366,11 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
         if bar is not None:
             bar.close()
     if status != "completed":
-        save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
-                        checkpoint_extras() if checkpoint_extras else None)
+        if whole:
+            save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
+                            checkpoint_extras() if checkpoint_extras else None)
+        else:  # stopped inside a chunk: the buffers hold a mix of steps, keep the last checkpoint
+            error += f" inside a chunk after step {n}: not checkpointed (the last periodic checkpoint stays)"
     return {"status": status, "error": error, "steps_done": n, "wall_s": time.perf_counter() - t_wall0,
             "state": a}
 
