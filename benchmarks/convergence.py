@@ -25,31 +25,23 @@ QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_
 EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 
 
-#: keys that do not change the physics of a run (besides the preset being compared); the solver's
-#: are speed settings, whose results differ by rounding only
-NOT_PHYSICS = {"run": ("device", "checkpoint_every_s", "snapshot_every", "usd", "usd_scale", "cuda_graph"),
-               "solver": ("force_assembly", "streams", "short_spring_entries", "cpu_threads")}
+def _differences(first: Path, run: Path) -> list[str]:
+    """Case keys in which ``run`` differs from ``first`` other than the mesh (``track.preset`` and
+    the ``mesh`` section, what is compared) and the result-neutral ones (case.RESULT_NEUTRAL_KEYS:
+    speed settings, whose results differ by rounding only). Resolved through the case loader, so
+    that keys added since a run (at their defaults) compare equal."""
+    from warptrack.case import case_differences, load_case
 
-
-def _case_without_preset(run: Path) -> dict:
-    from warptrack.case import load_case
-
-    # resolved through the case loader, so that keys added since a run (at their defaults)
-    # compare equal
-    case = load_case(run / "case.toml").to_toml_dict()
-    case.get("track", {}).pop("preset", None)
-    case.pop("mesh", None)  # the mesh is what is compared
-    for section, keys in NOT_PHYSICS.items():
-        for k in keys:
-            case.get(section, {}).pop(k, None)
-    return case
+    diffs = case_differences(load_case(first / "case.toml"), load_case(run / "case.toml"))
+    return [k for k in diffs if k != "track.preset" and not k.startswith("mesh.")]
 
 
 def convergence(runs: list[tuple[str, Path]]) -> dict:
-    cases = [_case_without_preset(p) for _, p in runs]
-    for (label, _), c in zip(runs[1:], cases[1:]):
-        if c != cases[0]:
-            raise SystemExit(f"run '{label}' is not the same case as '{runs[0][0]}' (apart from the preset)")
+    for label, path in runs[1:]:
+        diffs = _differences(runs[0][1], path)
+        if diffs:
+            raise SystemExit(f"run '{label}' is not the same case as '{runs[0][0]}' (apart from the preset): "
+                             f"{', '.join(diffs)}")
     summaries = [json.loads((p / "summary.json").read_text()) for _, p in runs]
     table = {}
     extra = [q for q in EXTRA_QUANTITIES if all(s.get(q) is not None for s in summaries)]

@@ -261,7 +261,7 @@ def test_checkpoint_resumes_bit_identically(tmp_path):
         rec3.restore(np.zeros((5, 4)))
 
 
-def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path, monkeypatch):
+def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path, monkeypatch, capsys):
     """`warptrack run --resume` after a Ctrl-C: the signal takes effect after the chunk of steps
     in progress (its steps swap two state buffers: stopped inside it, the checkpoint would hold a
     mix of steps), and the checkpoint carries the preload's result (the
@@ -269,7 +269,9 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     preload (on a large CPU model the preload is the long part: 40 min for the fine preset's 21
     slabs) and the run ends bit for bit as the uninterrupted one (Warp CPU launches are
     deterministic): the same histories, the same maxima and the same energy balance, whose
-    baseline is the first run's preloaded state, not the checkpoint's."""
+    baseline is the first run's preloaded state, not the checkpoint's. A resume with another case
+    (another speed) is refused naming the key; one on two host threads is the same computation on
+    a CPU (tests the streams test's claim across a resume) and is allowed."""
     from warptrack import scenario
     from warptrack.solver import ExplicitSolver
 
@@ -294,7 +296,12 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
         raise AssertionError("the resume solved the preload again")
 
     monkeypatch.setattr(scenario, "preload", no_preload)
-    assert main(["run", "--out", str(out), *SMALL, "--resume"]) == 0
+    # another case is refused naming the key; a result-neutral key (host threads) may change
+    capsys.readouterr()
+    assert main(["run", "--out", str(out), *SMALL, "--resume", "--speed-kmh", "250"]) == 2
+    err = capsys.readouterr().err
+    assert "vehicle.speed_kmh" in err and "case.toml" in err and len(err.strip().splitlines()) == 1
+    assert main(["run", "--out", str(out), *SMALL, "--resume", "--cpu-threads", "2"]) == 0
     resumed = json.loads((out / "summary.json").read_text())
     straight = json.loads((run_dir / "summary.json").read_text())
     assert resumed["status"] == "completed" and resumed["preload_kept"] and not straight["preload_kept"]

@@ -203,6 +203,26 @@ class Case:
         return out
 
 
+#: Case keys (dotted) that change how a run computes, not what: where it runs, on how many host
+#: threads, streams, the force assembly and the springs' launch plan (bit-identical on a CPU,
+#: round-off on a GPU), and what it writes besides its results (checkpoints, CUDA graphs,
+#: snapshots). A resume may change them; a mesh convergence compares runs that differ in them.
+RESULT_NEUTRAL_KEYS = frozenset({
+    "run.device", "run.checkpoint_every_s", "run.cuda_graph", "run.snapshot_every", "run.usd", "run.usd_scale",
+    "solver.force_assembly", "solver.streams", "solver.short_spring_entries", "solver.cpu_threads",
+})
+
+
+def case_differences(a: "Case", b: "Case", ignore=RESULT_NEUTRAL_KEYS) -> list[str]:
+    """The dotted keys (``section.key``, boundary units) whose values differ between cases ``a``
+    and ``b``, sorted, leaving out ``ignore``."""
+    def flat(case):
+        return {f"{section}.{key}": v for section, keys in case.to_toml_dict().items() for key, v in keys.items()}
+
+    fa, fb = flat(a), flat(b)
+    return sorted(k for k in fa.keys() | fb.keys() if k not in ignore and fa.get(k) != fb.get(k))
+
+
 def _ident(x):
     return x
 

@@ -169,6 +169,18 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
+def check_resumed_case(out: Path, case: Case) -> None:
+    """Refuse to resume the checkpoint in ``out`` with a case other than the one it was run with
+    (``out/case.toml``): only the keys of :data:`~warptrack.case.RESULT_NEUTRAL_KEYS` may change."""
+    from .case import case_differences, load_case
+
+    diffs = case_differences(load_case(out / "case.toml"), case)
+    if diffs:
+        raise ValueError(f"--resume {out}: the case differs from the checkpointed run's case.toml in "
+                         f"{', '.join(diffs)}; resume with that case (warptrack run {out / 'case.toml'} --resume) "
+                         f"or pass --overwrite to start again")
+
+
 def first_bad_node(model, state) -> int:
     bad = wp.full(1, -1, dtype=wp.int32, device=model.device)
     wp.launch(k_probes.check_finite, dim=model.node_count, inputs=[state.node_u, bad], device=model.device)
@@ -458,6 +470,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
 
     out = Path(out_dir)
     check_output_dir(out, overwrite, resume)
+    if resume and (out / "checkpoint.npz").exists() and (out / "case.toml").exists():
+        check_resumed_case(out, case)
     if overwrite and not resume:
         for name in ("summary.json", "checkpoint.npz"):
             (out / name).unlink(missing_ok=True)
