@@ -206,7 +206,7 @@ class Case:
 #: Case keys (dotted) that change how a run computes, not what: where it runs, on how many host
 #: threads, streams, the force assembly and the springs' launch plan (bit-identical on a CPU,
 #: round-off on a GPU), and what it writes besides its results (checkpoints, CUDA graphs,
-#: snapshots). A resume may change them; a mesh convergence compares runs that differ in them.
+#: snapshots). A resume may change them, and a mesh convergence may compare runs that differ in them.
 RESULT_NEUTRAL_KEYS = frozenset({
     "run.device", "run.checkpoint_every_s", "run.cuda_graph", "run.snapshot_every", "run.usd", "run.usd_scale",
     "solver.force_assembly", "solver.streams", "solver.short_spring_entries", "solver.cpu_threads",

@@ -194,7 +194,9 @@ def node_set_of(model, node: int) -> str:
 
 #: Checkpoint layout: 2 since the Prony histories became slot-major (benchmarks/NOTES.md §9), 3
 #: since the state carries the multi-point springs (the distributed fastener, NOTES.md §12); a
-#: checkpoint of another layout is refused, not misread.
+#: checkpoint of another layout is refused, not misread. Extras (``extra/<name>``: the preload's
+#: result, the energy samples) are optional within a format: a checkpoint without them resumes
+#: with a fresh preload and energy baseline.
 CHECKPOINT_FORMAT = 3
 
 
