@@ -161,6 +161,14 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     assert "--out" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
 
 
+def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
+    """`--resume` on a directory whose run completed (no checkpoint) says so in one line instead of
+    running the whole case again into it."""
+    assert main(["run", "--out", str(run_dir), *SMALL, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint" in err and "completed" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("args,words", [
     (["--set", "track.no_such_key=1"], ["unknown key", "track.no_such_key"]),
     (["--speed-kmh", "-10"], ["vehicle.speed_kmh", "(0, 540]"]),

@@ -166,6 +166,10 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     if out.exists() and (out / "summary.json").exists() and not (overwrite or resume):
         raise ValueError(f"--out {out}: the directory holds another run (summary.json); pass --overwrite "
                          f"to replace it or --resume to continue it")
+    if resume and not overwrite and not (out / "checkpoint.npz").exists() and (out / "summary.json").exists():
+        status = json.loads((out / "summary.json").read_text()).get("status")
+        raise ValueError(f"--resume {out}: no checkpoint to continue (the run there is {status}); pass "
+                         f"--overwrite to run it again")
     out.mkdir(parents=True, exist_ok=True)
 
 
