@@ -274,7 +274,7 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     in progress (its steps swap two state buffers: stopped inside it, the checkpoint would hold a
     mix of steps), and the checkpoint carries the preload's result (the
     self-weight reference and the solve reports) and the energy samples, so the resume solves no
-    preload (on a large CPU model the preload is the long part: 40 min for the fine preset's 21
+    preload (on a large CPU model the preload is a long part: 800 s for the fine preset's 21
     slabs) and the run ends bit for bit as the uninterrupted one (Warp CPU launches are
     deterministic): the same histories, the same maxima and the same energy balance, whose
     baseline is the first run's preloaded state, not the checkpoint's. A resume with another case
