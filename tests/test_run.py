@@ -313,6 +313,8 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     resumed = json.loads((out / "summary.json").read_text())
     straight = json.loads((run_dir / "summary.json").read_text())
     assert resumed["status"] == "completed" and resumed["preload_kept"] and not straight["preload_kept"]
+    assert resumed["dynamic_run_s_all_parts"] > resumed["dynamic_run_s"] > 0  # the first part counted
+    assert straight["dynamic_run_s_all_parts"] == straight["dynamic_run_s"]
     np.testing.assert_array_equal(np.load(out / "histories.npz")["data"], np.load(run_dir / "histories.npz")["data"])
     for k in SUMMARY_KEYS:
         assert resumed[k] == straight[k], k

@@ -323,8 +323,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
 
     ``energy_check(state) -> str | None`` is called at each health check (about once a second of
     wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
-    after each probe record (snapshots). ``checkpoint_extras() -> dict`` gives the extras each
-    checkpoint carries (:func:`save_checkpoint`).
+    after each probe record (snapshots). ``checkpoint_extras(elapsed_s) -> dict`` gives the extras
+    each checkpoint carries (:func:`save_checkpoint`), ``elapsed_s`` [s] the loop's wall time so far.
     """
     model = solver.model
     bar = None
@@ -372,7 +372,7 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
                 if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
                     t_ckpt = now
                     save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
-                                    checkpoint_extras() if checkpoint_extras else None)
+                                    checkpoint_extras(now - t_wall0) if checkpoint_extras else None)
                 if stop.signal is not None and n < steps:
                     status, error = "interrupted", stop.message()
                     break
@@ -386,7 +386,7 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
     if status != "completed":
         if whole:
             save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
-                            checkpoint_extras() if checkpoint_extras else None)
+                            checkpoint_extras(time.perf_counter() - t_wall0) if checkpoint_extras else None)
         else:  # stopped inside a chunk: the buffers hold a mix of steps, keep the last checkpoint
             error += f" inside a chunk after step {n}: not checkpointed (the last periodic checkpoint stays)"
     return {"status": status, "error": error, "steps_done": n, "wall_s": time.perf_counter() - t_wall0,
@@ -517,20 +517,23 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         t_preload = time.perf_counter() - t0
     u_ref = sc.vehicle.node_u_reference
     check, samples = _energy_sampler(sc.solver)
+    dynamic_before = 0.0
     if ckpt is not None:
         start_step, saved, hist, extras = ckpt
         a.load_numpy(saved)
         recorder.restore(hist)
         if "energy_json" in extras:  # the balance keeps the first run's baseline
             samples.extend(json.loads(str(extras["energy_json"])))
+        dynamic_before = float(extras.get("dynamic_run_s", 0.0))  # the earlier parts' step loops
         echo(f"resuming at step {start_step}")
     b.assign(a)
     pre_record = {"seconds": t_preload, "loads": np.atleast_1d(pre.get("loads", [])).tolist(),
                   "solves": [dict(x) for x in pre.get("solves", [])]}
 
-    def checkpoint_extras():
+    def checkpoint_extras(elapsed_s):
         return {"preload_u_reference": u_ref, "preload_json": json.dumps(pre_record, default=float),
-                "energy_json": json.dumps(samples, default=float)}
+                "energy_json": json.dumps(samples, default=float),
+                "dynamic_run_s": np.float64(dynamic_before + elapsed_s)}
     # compile before timing: one step on copies; its energies (the element energies of the
     # preloaded state: a static solve does not write them) are the balance's baseline
     t0 = time.perf_counter()
@@ -602,6 +605,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "wall_time_s": time.perf_counter() - t_start, "build_s": sc.build_s, "preload_s": t_preload,
         "preload_kept": kept is not None,
         "compile_s": t_compile, "dynamic_run_s": loop["wall_s"],
+        # with the step loops of the parts before a resume (their times up to their checkpoints)
+        "dynamic_run_s_all_parts": dynamic_before + loop["wall_s"],
         "ms_per_step": 1e3 * loop["wall_s"] / max(1, loop["steps_done"] - start_step),
         "energy": energy, "hourglass_to_internal": energy.get("hourglass_to_internal"),
         "preload_wheel_loads_kN": [float(x) / 1e3 for x in np.atleast_1d(pre.get("loads", []))],
