@@ -58,8 +58,8 @@ class Case:
         short_spring_entries: springs (and touched nodes) of at most this many entries run one
             thread each, the rest one 32-lane block each (0: all on blocks; a speed setting);
             ``SolverConfig.short_spring_entries``.
-        cpu_threads: host threads of a CPU step's force kernels, 1 to 256 (default 1; the same
-            numbers whatever the count); ``SolverConfig.cpu_threads``.
+        cpu_threads: host threads of a CPU step's force kernels, 1 to ``solver.CPU_THREADS_MAX``
+            (default 1; the same numbers whatever the count); ``SolverConfig.cpu_threads``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG, AMG-preconditioned from

@@ -18,7 +18,8 @@ def register(sub):
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None, help="cpu | cuda | cuda:0")
     p.add_argument("--cpu-threads", type=int, default=None,
-                   help="host threads of a CPU step (solver.cpu_threads, 1..256; default 1)")
+                   help="host threads of a CPU step (solver.cpu_threads; default 1; the same numbers "
+                   "whatever the count)")
     p.add_argument("--out", default="warptrack-run", help="output directory")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override any case key (repeatable)")
