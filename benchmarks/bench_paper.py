@@ -43,7 +43,8 @@ def main(argv=None):
     s = run_case(case, run_dir, overwrite=True, progress=False)
     keys = ["status", "error", "elements", "nodes", "element_classes", "dt_s", "steps", "steps_done",
             "streams_used", "build_s", "preload_s", "compile_s", "dynamic_run_s", "ms_per_step", "hourglass_to_internal",
-            "rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "fastener_force_kN",
+            "rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_kPa", "ca_mortar_element_stress_kPa",
+            "fastener_force_kN",
             "ca_mortar_displacement_mm", "ca_mortar_compression_mm", "ca_mortar_acceleration_g",
             "base_displacement_mm", "wheel_rail_force_kN", "car_body_acceleration_m_s2", "energy",
             "preload_solves"]

@@ -1,7 +1,11 @@
 """Mesh convergence of the Table 8 maxima: the same case on successively finer presets.
 
-    python benchmarks/convergence.py coarse=RUN_DIR paper=RUN_DIR [fine=RUN_DIR]
+    python benchmarks/convergence.py coarse=RUN paper=RUN [fine=RUN]
                                      --out docs/mesh_convergence_<device>.json
+
+Each RUN is a run directory (its summary.json and case.toml) or a ``bench_paper.py`` record
+(``benchmarks/results/paper_*.json``: its ``case`` and ``result``), so a level whose run
+directory is gone is taken from its committed record.
 
 For each Table 8 quantity the record lists the value per preset (in the order given, coarsest
 first), the change from one preset to the next (absolute and relative) and whether the changes
@@ -25,24 +29,37 @@ QUANTITIES = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_stress_
 EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 
 
-def _differences(first: Path, run: Path) -> list[str]:
+def _load(path: Path) -> tuple:
+    """(case, summary) of a run directory or of a bench_paper record."""
+    from warptrack.case import case_from_dict, load_case
+
+    if path.is_dir():
+        return load_case(path / "case.toml"), json.loads((path / "summary.json").read_text())
+    rec = json.loads(path.read_text())
+    if rec.get("benchmark") != "bench_paper":
+        raise SystemExit(f"{path}: neither a run directory nor a bench_paper record")
+    return case_from_dict(rec["case"]), dict(rec["result"], device=rec.get("device"))
+
+
+def _differences(first, run) -> list[str]:
     """Case keys in which ``run`` differs from ``first`` other than the mesh (``track.preset`` and
     the ``mesh`` section, what is compared) and the result-neutral ones (case.RESULT_NEUTRAL_KEYS:
     speed settings, whose results differ by rounding only). Resolved through the case loader, so
     that keys added since a run (at their defaults) compare equal."""
-    from warptrack.case import case_differences, load_case
+    from warptrack.case import case_differences
 
-    diffs = case_differences(load_case(first / "case.toml"), load_case(run / "case.toml"))
+    diffs = case_differences(first, run)
     return [k for k in diffs if k != "track.preset" and not k.startswith("mesh.")]
 
 
 def convergence(runs: list[tuple[str, Path]]) -> dict:
-    for label, path in runs[1:]:
-        diffs = _differences(runs[0][1], path)
+    loaded = [_load(p) for _, p in runs]
+    for (label, _), (case, _) in zip(runs[1:], loaded[1:]):
+        diffs = _differences(loaded[0][0], case)
         if diffs:
             raise SystemExit(f"run '{label}' is not the same case as '{runs[0][0]}' (apart from the preset): "
                              f"{', '.join(diffs)}")
-    summaries = [json.loads((p / "summary.json").read_text()) for _, p in runs]
+    summaries = [s for _, s in loaded]
     table = {}
     extra = [q for q in EXTRA_QUANTITIES if all(s.get(q) is not None for s in summaries)]
     for q in (*QUANTITIES, *extra):
@@ -74,7 +91,7 @@ def markdown(rec: dict) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("runs", nargs="+", help="LABEL=RUN_DIR, coarsest first")
+    p.add_argument("runs", nargs="+", help="LABEL=RUN (run directory or bench_paper record), coarsest first")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--note", default="", help="where and with which code the runs were made")
     args = p.parse_args(argv)
@@ -82,7 +99,7 @@ def main(argv=None):
     for item in args.runs:
         label, _, path = item.partition("=")
         if not path:
-            raise SystemExit(f"{item!r}: expected LABEL=RUN_DIR")
+            raise SystemExit(f"{item!r}: expected LABEL=RUN (a run directory or a bench_paper record)")
         runs.append((label, Path(path)))
     rec = convergence(runs)
     if args.note:
