@@ -3,8 +3,9 @@
     python benchmarks/convergence.py coarse=RUN paper=RUN [fine=RUN]
                                      --out docs/mesh_convergence_<device>.json
 
-Each RUN is a run directory (its summary.json and case.toml) or a ``bench_paper.py`` record
-(``benchmarks/results/paper_*.json``: its ``case`` and ``result``), so a level whose run
+Each RUN is a run directory (its summary.json and case.toml), a ``bench_paper.py`` record
+(``benchmarks/results/paper_*.json``: its ``case`` and ``result``) or a ``table8.py`` record
+(``docs/table8_*.json``: its ``case``, ``run`` and ``all_maxima``), so a level whose run
 directory is gone is taken from its committed record.
 
 For each Table 8 quantity the record lists the value per preset (in the order given, coarsest
@@ -30,15 +31,17 @@ EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 
 
 def _load(path: Path) -> tuple:
-    """(case, summary) of a run directory or of a bench_paper record."""
+    """(case, summary) of a run directory, a bench_paper record or a table8 record."""
     from warptrack.case import case_from_dict, load_case
 
     if path.is_dir():
         return load_case(path / "case.toml"), json.loads((path / "summary.json").read_text())
     rec = json.loads(path.read_text())
-    if rec.get("benchmark") != "bench_paper":
-        raise SystemExit(f"{path}: neither a run directory nor a bench_paper record")
-    return case_from_dict(rec["case"]), dict(rec["result"], device=rec.get("device"))
+    if rec.get("benchmark") == "bench_paper":
+        return case_from_dict(rec["case"]), dict(rec["result"], device=rec.get("device"))
+    if {"case", "run", "all_maxima"} <= set(rec):
+        return case_from_dict(rec["case"]), {**rec["run"], **rec["all_maxima"]}
+    raise SystemExit(f"{path}: neither a run directory nor a bench_paper or table8 record")
 
 
 def _differences(first, run) -> list[str]:
