@@ -44,7 +44,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     summary = json.loads((Path(args.run_dir) / "summary.json").read_text())
     explanations = dict(e.split("=", 1) for e in args.explain)
-    keep = ("elements", "nodes", "dt_s", "steps", "device", "dynamic_run_s", "ms_per_step", "hourglass_to_internal")
+    keep = ("elements", "nodes", "dt_s", "steps", "device", "dynamic_run_s", "dynamic_run_s_all_parts", "ms_per_step",
+            "hourglass_to_internal")
     out = {"case": summary["case"], "run": {k: summary.get(k) for k in keep},
            "energy": summary.get("energy", {}), "table8": verdicts(summary, explanations),
            "all_maxima": {k: summary.get(k) for k in summary if k.endswith(("_mm", "_kPa", "_kN", "_g", "_m_s2"))}}
