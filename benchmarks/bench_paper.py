@@ -76,6 +76,8 @@ def record_run(run_dir: Path, out, note: str) -> None:
     """Write the bench_paper record of the run in ``run_dir`` (finished: summary.json) to ``out``."""
     import json
 
+    if out is None:
+        raise SystemExit("--from-run needs --out")
     summary_path = run_dir / "summary.json"
     if not summary_path.exists():
         raise SystemExit(f"--from-run {run_dir}: no summary.json (the run has not finished)")
@@ -83,8 +85,6 @@ def record_run(run_dir: Path, out, note: str) -> None:
     if s.get("status") != "completed":
         raise SystemExit(f"--from-run {run_dir}: the run's status is {s.get('status')!r}, not 'completed'")
     case = load_case(run_dir / "case.toml")
-    if out is None:
-        raise SystemExit("--from-run needs --out")
     rec = {"benchmark": "bench_paper", **environment(s.get("device", "cpu")), "case": case.to_toml_dict(),
            "run_dir": str(run_dir), "from_run": True, "result": result_record(s)}
     if note:

@@ -94,7 +94,7 @@ def markdown(rec: dict) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("runs", nargs="+", help="LABEL=RUN (run directory or bench_paper record), coarsest first")
+    p.add_argument("runs", nargs="+", help="LABEL=RUN (run directory, bench_paper or table8 record), coarsest first")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--note", default="", help="where and with which code the runs were made")
     args = p.parse_args(argv)
@@ -102,7 +102,7 @@ def main(argv=None):
     for item in args.runs:
         label, _, path = item.partition("=")
         if not path:
-            raise SystemExit(f"{item!r}: expected LABEL=RUN (a run directory or a bench_paper record)")
+            raise SystemExit(f"{item!r}: expected LABEL=RUN (a run directory, a bench_paper or a table8 record)")
         runs.append((label, Path(path)))
     rec = convergence(runs)
     if args.note:
