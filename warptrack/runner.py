@@ -476,7 +476,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
 
     out = Path(out_dir)
     check_output_dir(out, overwrite, resume)
-    if resume and (out / "checkpoint.npz").exists() and (out / "case.toml").exists():
+    resuming = resume and (out / "checkpoint.npz").exists()  # else a resume starts afresh
+    if resuming and (out / "case.toml").exists():
         check_resumed_case(out, case)
     if overwrite and not resume:
         for name in ("summary.json", "checkpoint.npz"):
@@ -505,7 +506,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     ca_hexes = model.mesh.hex_set("ca_mortar")
     recorder = Recorder(model, sc.probes, rows_cap, sc.extras, envelope_hexes=ca_hexes)
     start_step = 0
-    ckpt = load_checkpoint(out / "checkpoint.npz") if resume and (out / "checkpoint.npz").exists() else None
+    ckpt = load_checkpoint(out / "checkpoint.npz") if resuming else None
     kept = _kept_preload(ckpt[3]) if ckpt is not None else None
     t0 = time.perf_counter()
     if kept is not None:  # the checkpoint's state is preloaded already: only the references
