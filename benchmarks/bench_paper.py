@@ -29,6 +29,7 @@ from harness import environment, write_json  # noqa: E402
 
 from warptrack.case import load_case, parse_set_options  # noqa: E402
 from warptrack.runner import run_case  # noqa: E402
+from warptrack.studies import read_summary  # noqa: E402
 
 
 def main(argv=None):
@@ -74,14 +75,11 @@ def result_record(s: dict) -> dict:
 
 def record_run(run_dir: Path, out, note: str) -> None:
     """Write the bench_paper record of the run in ``run_dir`` (finished: summary.json) to ``out``."""
-    import json
-
     if out is None:
         raise SystemExit("--from-run needs --out")
-    summary_path = run_dir / "summary.json"
-    if not summary_path.exists():
-        raise SystemExit(f"--from-run {run_dir}: no summary.json (the run has not finished)")
-    s = json.loads(summary_path.read_text())
+    s = read_summary(run_dir)
+    if s is None:
+        raise SystemExit(f"--from-run {run_dir}: no readable summary.json (the run has not finished)")
     if s.get("status") != "completed":
         raise SystemExit(f"--from-run {run_dir}: the run's status is {s.get('status')!r}, not 'completed'")
     case = load_case(run_dir / "case.toml")

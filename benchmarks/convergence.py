@@ -33,9 +33,13 @@ EXTRA_QUANTITIES = ("ca_mortar_element_stress_kPa",)
 def _load(path: Path) -> tuple:
     """(case, summary) of a run directory, a bench_paper record or a table8 record."""
     from warptrack.case import case_from_dict, load_case
+    from warptrack.studies import read_summary
 
     if path.is_dir():
-        return load_case(path / "case.toml"), json.loads((path / "summary.json").read_text())
+        summary = read_summary(path)
+        if summary is None:
+            raise SystemExit(f"{path}: no readable summary.json (the run has not finished)")
+        return load_case(path / "case.toml"), summary
     rec = json.loads(path.read_text())
     if rec.get("benchmark") == "bench_paper":
         return case_from_dict(rec["case"]), dict(rec["result"], device=rec.get("device"))
