@@ -183,6 +183,12 @@ def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
     (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),
     (["--set", "mesh.lateral_division=0"], ["mesh.lateral_division", "[1, 64]"]),
     (["--set", "mesh.lateral_grading=0.5"], ["mesh.lateral_grading", "(1, 5]"]),
+    (["--set", "run.duration_s=inf"], ["run.duration_s", "finite, >= 0 s"]),
+    (["--set", "run.duration_s=nan"], ["run.duration_s", "finite, >= 0 s"]),
+    (["--set", "run.duration_s=3"], ["run.duration_s", "far end", "track.slabs >="]),
+    (["--set", "track.fastener_damping_kN_s_per_m=inf"], ["track.fastener_damping_kN_s_per_m", "finite"]),
+    (["--set", "run.checkpoint_every_s=nan"], ["run.checkpoint_every_s", "finite"]),
+    (["--device", "cuda:7"], ["run.device", "not a device on this machine"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2
@@ -190,6 +196,25 @@ def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert len(err.splitlines()) == 1
     for w in words:
         assert w in err
+
+
+def test_longest_duration_keeps_the_leading_wheelset_on_the_model():
+    """``run.duration_s`` may carry the leading wheelset up to END_MARGIN before the last rail
+    node and no further (beyond it the wheel meets a rigid rail and the irregularity sample ends).
+    The limit is computed here from the built model (the probe's x and the rail's last node), not
+    from the geometry the check uses; 0.1 % on either side of it is far above float64 rounding."""
+    import dataclasses
+
+    from warptrack.case import Case
+    from warptrack.scenario import END_MARGIN, START_BEFORE_PROBE, build_scenario, check_duration
+
+    sc = build_scenario(Case(slabs=3))
+    rail_end = max(float(np.max(r.x)) for r in sc.info.rails)
+    longest = (rail_end - END_MARGIN - (sc.probe.x - START_BEFORE_PROBE)) / sc.case.speed
+    inside = build_scenario(dataclasses.replace(sc.case, duration=0.999 * longest))
+    assert inside.x_lead_end <= rail_end - END_MARGIN
+    with pytest.raises(CaseError, match="run.duration_s"):
+        check_duration(dataclasses.replace(sc.case, duration=1.001 * longest), sc.case.track_geometry())
 
 
 def test_unknown_key_in_case_file(tmp_path):

@@ -139,8 +139,8 @@ class Case:
             bad("track.temperature_C", self.temperature, "[-20, 40] degC")
         if not (self.fastener_stiffness > 0) or not math.isfinite(self.fastener_stiffness):
             bad("track.fastener_stiffness_kN_per_mm", self.fastener_stiffness / 1e6, "> 0 kN/mm")
-        if not (self.fastener_damping >= 0):
-            bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, ">= 0 kN*s/m")
+        if not (math.isfinite(self.fastener_damping) and self.fastener_damping >= 0):
+            bad("track.fastener_damping_kN_s_per_m", self.fastener_damping / 1e3, "finite, >= 0 kN*s/m")
         one_of("track.fastener_model", self.fastener_model, FASTENER_MODELS)
         if not (math.isfinite(self.tie_penalty) and 0.1 <= self.tie_penalty <= 1e4):
             bad("track.tie_penalty", self.tie_penalty, "[0.1, 1e4]")
@@ -149,8 +149,8 @@ class Case:
         if self.slabs < 3 or self.slabs % 2 == 0:
             bad("track.slabs", self.slabs, "odd integers >= 3")
         one_of("run.window", self.window, ("bogie", "full"))
-        if self.duration < 0:
-            bad("run.duration_s", self.duration, ">= 0 s")
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            bad("run.duration_s", self.duration, "finite, >= 0 s (0: the window's own length)")
         one_of("solver.hourglass", self.hourglass, tuple(m for m in HOURGLASS_MODES if m != "none"))
         if not (0 < self.safety_factor <= 1):
             bad("solver.safety_factor", self.safety_factor, "(0, 1]")
@@ -163,12 +163,12 @@ class Case:
             bad("solver.cpu_threads", self.cpu_threads, f"integers 1..{CPU_THREADS_MAX}")
         if self.record_every < 1:
             bad("run.record_every", self.record_every, ">= 1")
-        if self.checkpoint_every < 0:
-            bad("run.checkpoint_every_s", self.checkpoint_every, ">= 0 s")
+        if not (math.isfinite(self.checkpoint_every) and self.checkpoint_every >= 0):
+            bad("run.checkpoint_every_s", self.checkpoint_every, "finite, >= 0 s (0: no checkpoints)")
         if self.snapshot_every < 0:
             bad("run.snapshot_every", self.snapshot_every, ">= 0 steps")
-        if not (self.usd_scale > 0):
-            bad("run.usd_scale", self.usd_scale, "> 0")
+        if not (math.isfinite(self.usd_scale) and self.usd_scale > 0):
+            bad("run.usd_scale", self.usd_scale, "finite, > 0")
         self.track_geometry()  # the geometry's and the mesh's checks, with boundary names
         self.mesh_preset()
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .case import Case, dump_toml
+from .case import Case, CaseError, dump_toml
 from .kernels import probes as k_probes
 
 
@@ -464,6 +464,15 @@ def _kept_preload(extras: dict) -> dict | None:
             "u_reference": np.asarray(extras["preload_u_reference"], dtype=np.float64)}
 
 
+def check_device(name: str) -> None:
+    """Refuse a ``run.device`` that this machine does not have, before anything is built."""
+    try:
+        wp.get_device(name)
+    except (ValueError, RuntimeError):
+        have = " | ".join(d.alias for d in wp.get_devices())
+        raise CaseError(f"run.device = {name!r} is not a device on this machine (here: {have})") from None
+
+
 def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = False, progress: bool = False,
              echo=print) -> dict:
     """Run one case into ``out_dir``; returns the summary (also written to summary.json).
@@ -483,6 +492,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         for name in ("summary.json", "checkpoint.npz"):
             (out / name).unlink(missing_ok=True)
     wp.init()
+    check_device(case.device)
     t_start = time.perf_counter()
     sc = sc_mod.build_scenario(case)
     model = sc.model

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .case import Case
+from .case import Case, CaseError
 from .model import Control
 from .runner import ProbeSet
 from .solver import ExplicitSolver, SolverConfig
@@ -49,6 +49,10 @@ GRAVITY = 9.81
 START_BEFORE_PROBE = 4.0
 #: the run ends when the last wheelset of the window is this far past the probe [m]
 END_AFTER_PROBE = 3.0
+#: the leading wheelset stays at least this far before the model's far end [m]
+END_MARGIN = 1.0
+#: the probe is this fastener (1-based) of the middle slab (the paper's instrumented fastener)
+PROBE_FASTENER = 4
 
 SUMMARY_KEYS = ("rail_displacement_mm", "slab_displacement_mm", "ca_mortar_displacement_mm",
                 "ca_mortar_compression_mm", "ca_mortar_stress_kPa", "ca_mortar_acceleration_g",
@@ -86,6 +90,25 @@ def _slabs_for(geometry, x_last: float, rail_start: float) -> int:
     return geometry.slab_count + 2 * pairs
 
 
+def check_duration(case: Case, geometry) -> None:
+    """Refuse a ``run.duration_s`` that carries the leading wheelset off the model's far end
+    (beyond it the wheel would meet a rigid rail and the end of the irregularity sample), naming
+    the longest duration this case allows and the slab count a longer one needs."""
+    if case.duration <= 0:
+        return
+    x_probe = float(geometry.fastener_x[(case.slabs + 1) // 2 - 1, PROBE_FASTENER - 1])
+    x_end = x_probe - START_BEFORE_PROBE + case.speed * case.duration
+    x_max = geometry.length - END_MARGIN
+    if x_end > x_max:
+        longest = (x_max - x_probe + START_BEFORE_PROBE) / case.speed
+        slabs = geometry.slab_count + 2 * math.ceil((x_end - x_max) / geometry.slab_pitch)
+        raise CaseError(
+            f"run.duration_s = {case.duration!r} is outside the allowed range [0, {longest:.4f}] s for this "
+            f"case: the leading wheelset would run to x = {x_end:.2f} m, past the model's far end "
+            f"({geometry.length:.2f} m less {END_MARGIN} m); use a shorter run or more slabs "
+            f"(track.slabs >= {slabs})")
+
+
 def build_scenario(case: Case) -> Scenario:
     """Build the track model, attach the vehicle, define the probes and the run length."""
     import time
@@ -100,6 +123,7 @@ def build_scenario(case: Case) -> Scenario:
 
     t0 = time.perf_counter()
     geometry = case.track_geometry()
+    check_duration(case, geometry)  # before the build: it costs nothing, the build may cost minutes
     materials = track_materials(case.temperature)
     options = TrackOptions(half_model=case.model_width == "half",
                            fastener_vertical_stiffness=case.fastener_stiffness,
@@ -110,11 +134,11 @@ def build_scenario(case: Case) -> Scenario:
     rails = [RailTopLine(x=np.asarray(r.x, float), node=np.asarray(r.nodes)) for r in info.rails]
     offsets = wheel_offsets(params)
     probe_slab = (case.slabs + 1) // 2
-    probe = paper_probe(model, info, slab=probe_slab, fastener=4)
+    probe = paper_probe(model, info, slab=probe_slab, fastener=PROBE_FASTENER)
     # wheelsets behind the model's first end meet a rigid rail (no load on the track)
     last = float(offsets.max()) if case.window == "full" else 2.0 * params.half_wheelbase
     x_lead_start = probe.x - START_BEFORE_PROBE
-    x_lead_end = min(probe.x + last + END_AFTER_PROBE, geometry.length - 1.0)
+    x_lead_end = min(probe.x + last + END_AFTER_PROBE, geometry.length - END_MARGIN)
     if case.duration > 0:
         x_lead_end = x_lead_start + case.speed * case.duration
     rail_start = min(float(np.min(r.x)) for r in rails)
