@@ -270,6 +270,14 @@ def test_cli_study_list_and_show(capsys):
     assert "no shipped study" in capsys.readouterr().err
 
 
+def test_cli_sweep_refuses_a_missing_device_before_any_case(tmp_path, capsys):
+    """A device this machine lacks is one error up front, not a failed case per case."""
+    out = tmp_path / "sweep"
+    assert cli.main(["sweep", "speed", "--out", str(out), "--device", "cuda:7"]) == 2
+    assert "run.device = 'cuda:7' is not a device" in capsys.readouterr().err
+    assert not out.exists()
+
+
 # --------------------------------------------------------------------------------------------------
 # Real runs (warptrack.runner.run_case, coarse preset, a few steps, CPU)
 
