@@ -189,6 +189,14 @@ def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
     (["--set", "track.fastener_damping_kN_s_per_m=inf"], ["track.fastener_damping_kN_s_per_m", "finite"]),
     (["--set", "run.checkpoint_every_s=nan"], ["run.checkpoint_every_s", "finite"]),
     (["--device", "cuda:7"], ["run.device", "not a device on this machine"]),
+    # no silent truncation or truth-testing of a value of the wrong kind
+    (["--set", "track.slabs=3.5"], ["track.slabs", "expected an integer"]),
+    (["--set", "mesh.ca_cells_z=2.5"], ["mesh.ca_cells_z", "expected an integer"]),
+    (["--set", "run.cuda_graph=maybe"], ["run.cuda_graph", "expected true or false"]),
+    (["--set", "run.usd=2"], ["run.usd", "expected true or false"]),
+    (["--set", "vehicle.speed_kmh=true"], ["vehicle.speed_kmh", "expected a number"]),
+    (["--set", "track.preset=3"], ["track.preset", "expected a string"]),
+    (["--set", "irregularity.seed=-1"], ["irregularity.seed", ">= 0"]),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
     assert main(["run", "--out", str(tmp_path / "x"), *args]) == 2

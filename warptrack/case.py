@@ -146,6 +146,8 @@ class Case:
             bad("track.tie_penalty", self.tie_penalty, "[0.1, 1e4]")
         if self.irregularity_class not in range(0, 7):
             bad("irregularity.class", self.irregularity_class, "0 (smooth) or 1..6")
+        if self.seed < 0:
+            bad("irregularity.seed", self.seed, "integers >= 0")
         if self.slabs < 3 or self.slabs % 2 == 0:
             bad("track.slabs", self.slabs, "odd integers >= 3")
         one_of("run.window", self.window, ("bogie", "full"))
@@ -227,35 +229,86 @@ def _ident(x):
     return x
 
 
+def _kind(description):
+    def mark(fn):
+        fn.kind = description
+        return fn
+    return mark
+
+
+@_kind("a number")
+def _float(v) -> float:
+    """A real number from a case value: int or float (a bool is not a number here) [as given]."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(v)
+    return float(v)
+
+
+@_kind("an integer")
+def _int(v) -> int:
+    """An integer from a case value: an int, or a float with no fractional part (no truncation)."""
+    if isinstance(v, bool):
+        raise ValueError(v)
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    raise ValueError(v)
+
+
+@_kind("true or false")
+def _bool(v) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(v)
+    return v
+
+
+@_kind("a string")
+def _str(v) -> str:
+    if not isinstance(v, str):
+        raise ValueError(v)
+    return v
+
+
+def _converted(to_si):
+    """A strict number (:func:`_float`) converted by ``to_si`` (e.g. kN/mm -> N/m)."""
+    return _kind(_float.kind)(lambda v: to_si(_float(v)))
+
+
+def _not_valid(name: str, value, convert) -> "CaseError":
+    kind = getattr(convert, "kind", None)
+    return CaseError(f"{name} = {value!r} is not a valid value" + (f" (expected {kind})" if kind else ""))
+
+
 # (section, key, Case field, SI -> user, user -> SI)
 _KEYS = [
-    ("track", "preset", "preset", _ident, str),
-    ("track", "model_width", "model_width", _ident, str),
-    ("track", "temperature_C", "temperature", _ident, float),
-    ("track", "fastener_stiffness_kN_per_mm", "fastener_stiffness", lambda v: v / 1e6, lambda v: float(v) * 1e6),
-    ("track", "fastener_damping_kN_s_per_m", "fastener_damping", lambda v: v / 1e3, lambda v: float(v) * 1e3),
-    ("track", "fastener_model", "fastener_model", _ident, str),
-    ("track", "tie_penalty", "tie_penalty", _ident, float),
-    ("track", "slabs", "slabs", _ident, int),
-    ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, lambda v: float(v) / 3.6),
-    ("irregularity", "class", "irregularity_class", _ident, int),
-    ("irregularity", "seed", "seed", _ident, int),
-    ("run", "window", "window", _ident, str),
-    ("run", "duration_s", "duration", _ident, float),
-    ("run", "device", "device", _ident, str),
-    ("run", "record_every", "record_every", _ident, int),
-    ("run", "checkpoint_every_s", "checkpoint_every", _ident, float),
-    ("run", "snapshot_every", "snapshot_every", _ident, int),
-    ("run", "usd", "usd", _ident, bool),
-    ("run", "usd_scale", "usd_scale", _ident, float),
-    ("run", "cuda_graph", "cuda_graph", _ident, bool),
-    ("run", "preload_method", "preload_method", _ident, str),
-    ("solver", "hourglass", "hourglass", _ident, str),
-    ("solver", "safety_factor", "safety_factor", _ident, float),
-    ("solver", "force_assembly", "force_assembly", _ident, str),
-    ("solver", "streams", "streams", _ident, int),
-    ("solver", "short_spring_entries", "short_spring_entries", _ident, int),
-    ("solver", "cpu_threads", "cpu_threads", _ident, int),
+    ("track", "preset", "preset", _ident, _str),
+    ("track", "model_width", "model_width", _ident, _str),
+    ("track", "temperature_C", "temperature", _ident, _float),
+    ("track", "fastener_stiffness_kN_per_mm", "fastener_stiffness", lambda v: v / 1e6, _converted(lambda v: v * 1e6)),
+    ("track", "fastener_damping_kN_s_per_m", "fastener_damping", lambda v: v / 1e3, _converted(lambda v: v * 1e3)),
+    ("track", "fastener_model", "fastener_model", _ident, _str),
+    ("track", "tie_penalty", "tie_penalty", _ident, _float),
+    ("track", "slabs", "slabs", _ident, _int),
+    ("vehicle", "speed_kmh", "speed", lambda v: v * 3.6, _converted(lambda v: v / 3.6)),
+    ("irregularity", "class", "irregularity_class", _ident, _int),
+    ("irregularity", "seed", "seed", _ident, _int),
+    ("run", "window", "window", _ident, _str),
+    ("run", "duration_s", "duration", _ident, _float),
+    ("run", "device", "device", _ident, _str),
+    ("run", "record_every", "record_every", _ident, _int),
+    ("run", "checkpoint_every_s", "checkpoint_every", _ident, _float),
+    ("run", "snapshot_every", "snapshot_every", _ident, _int),
+    ("run", "usd", "usd", _ident, _bool),
+    ("run", "usd_scale", "usd_scale", _ident, _float),
+    ("run", "cuda_graph", "cuda_graph", _ident, _bool),
+    ("run", "preload_method", "preload_method", _ident, _str),
+    ("solver", "hourglass", "hourglass", _ident, _str),
+    ("solver", "safety_factor", "safety_factor", _ident, _float),
+    ("solver", "force_assembly", "force_assembly", _ident, _str),
+    ("solver", "streams", "streams", _ident, _int),
+    ("solver", "short_spring_entries", "short_spring_entries", _ident, _int),
+    ("solver", "cpu_threads", "cpu_threads", _ident, _int),
 ]
 
 
@@ -269,8 +322,8 @@ class _Overrides:
         for f in fields(cls):
             if f.name in exclude:
                 continue
-            self.types[f.name] = int if f.type in ("int", int) else float
-        self.unitless = {n for n in self.types if self.types[n] is int or n in unitless}
+            self.types[f.name] = _int if f.type in ("int", int) else _float
+        self.unitless = {n for n in self.types if self.types[n] is _int or n in unitless}
         self.keys = {self.key(n): n for n in self.types}
 
     def key(self, name: str) -> str:
@@ -283,7 +336,7 @@ class _Overrides:
                 try:
                     out[name] = self.types[name](flat[key])
                 except (TypeError, ValueError):
-                    raise CaseError(f"{key} = {flat[key]!r} is not a valid value") from None
+                    raise _not_valid(key, flat[key], self.types[name]) from None
         return out
 
     def to_user(self, values: dict) -> dict:
@@ -346,7 +399,7 @@ def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
             try:
                 kwargs[field_name] = to_si(flat[name])
             except (TypeError, ValueError):
-                raise CaseError(f"{name} = {flat[name]!r} is not a valid value") from None
+                raise _not_valid(name, flat[name], to_si) from None
     return Case(**kwargs)
 
 
