@@ -206,6 +206,23 @@ def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, words):
         assert w in err
 
 
+def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_checked(tmp_path, capsys):
+    """``--overwrite`` with bad input leaves the old run as it was; with good input it leaves none
+    of the old run's files (here its snapshots, which the new run does not write) and no other."""
+    out = tmp_path / "run"
+    assert main(["run", "--out", str(out), *SMALL, "--set", "run.snapshot_every=20"]) == 0
+    (out / "notes.txt").write_text("the user's own file")
+    first = (out / "summary.json").read_text()
+    assert (out / "snapshots.npz").exists()
+    assert main(["run", "--out", str(out), *SMALL, "--overwrite", "--set", "run.duration_s=30"]) == 2
+    assert "run.duration_s" in capsys.readouterr().err
+    assert (out / "summary.json").read_text() == first and (out / "snapshots.npz").exists()
+    assert main(["run", "--out", str(out), *SMALL, "--overwrite"]) == 0
+    assert not (out / "snapshots.npz").exists()
+    assert (out / "notes.txt").read_text() == "the user's own file"
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
 def test_longest_duration_keeps_the_leading_wheelset_on_the_model():
     """``run.duration_s`` may carry the leading wheelset up to END_MARGIN before the last rail
     node and no further (beyond it the wheel meets a rigid rail and the irregularity sample ends).

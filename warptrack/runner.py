@@ -173,6 +173,22 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
+#: the files a run writes into its directory (all of them go when ``--overwrite`` replaces it)
+RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz",
+             "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
+             "figure11_table8.png")
+
+
+def remove_run_files(out: Path, echo=print) -> None:
+    """Delete the files of the run in ``out`` (:data:`RUN_FILES`), so that none of a replaced run
+    (snapshots of a finer mesh, say) is left beside the new one; other files stay, and an export
+    folder of the old run gets a note."""
+    for name in RUN_FILES:
+        (out / name).unlink(missing_ok=True)
+    if (out / "vtk").is_dir():
+        echo(f"note: {out / 'vtk'} holds an export of the replaced run; it is left as it was")
+
+
 def check_resumed_case(out: Path, case: Case) -> None:
     """Refuse to resume the checkpoint in ``out`` with a case other than the one it was run with
     (``out/case.toml``): only the keys of :data:`~warptrack.case.RESULT_NEUTRAL_KEYS` may change."""
@@ -488,14 +504,13 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     resuming = resume and (out / "checkpoint.npz").exists()  # else a resume starts afresh
     if resuming and (out / "case.toml").exists():
         check_resumed_case(out, case)
-    if overwrite and not resume:
-        for name in ("summary.json", "checkpoint.npz"):
-            (out / name).unlink(missing_ok=True)
     wp.init()
     check_device(case.device)
     t_start = time.perf_counter()
-    sc = sc_mod.build_scenario(case)
+    sc = sc_mod.build_scenario(case)  # bad input is refused here, before a run is replaced
     model = sc.model
+    if overwrite and not resume:
+        remove_run_files(out, echo)
     write_case(out, case)
     try:
         from .io.results import save_model
