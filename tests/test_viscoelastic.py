@@ -340,6 +340,15 @@ def test_user_table_extends_range():
         ve.ca_mortar_prony(20.0, "table3", table=table)
 
 
+def test_user_table_with_a_list_of_the_wrong_length_names_it():
+    doc = {"temperatures_C": [-20.0, 0.0],
+           "fractional_maxwell": {"E_MPa": [46.5, 27.9], "eta_MPa_s_alpha": [268.7, 477.4], "alpha": [0.25, 0.32]},
+           "zener": {"E1_MPa": [34.2, 23.5], "E2_MPa": [45.3], "lambda_MPa_s": [245.2, 399.3]}}
+    assert len(ve.parse_ca_mortar_table({k: doc[k] for k in ("temperatures_C", "fractional_maxwell")}).fm) == 2
+    with pytest.raises(ValueError, match=r"\[zener\] E2_MPa has 1 entries for 2 temperatures_C"):
+        ve.parse_ca_mortar_table(doc, "user.toml")
+
+
 def test_ca_mortar_prony_public_api():
     paper = ve.ca_mortar_prony(20.0, source="table3")
     assert paper.youngs_modulus == pytest.approx(23.156e6)  # Table 3, 20 C, in Pa

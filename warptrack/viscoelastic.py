@@ -575,9 +575,17 @@ def _interpolate(temps, values, temperature_C, log):
 
 def parse_ca_mortar_table(doc: dict, source: str = "table") -> CAMortarTable:
     """Build a :class:`CAMortarTable` from a TOML document laid out like ``data/ca_mortar.toml``."""
+    def same_length(section: str, table: dict, keys: tuple):
+        """Each list of ``keys`` in ``section`` has one entry per temperature."""
+        for key in keys:
+            n = len(table[key])
+            if n != len(temps):
+                raise ValueError(f"[{section}] {key} has {n} entries for {len(temps)} temperatures_C")
+
     try:
         temps = doc["temperatures_C"]
         fm_doc = doc["fractional_maxwell"]
+        same_length("fractional_maxwell", fm_doc, ("E_MPa", "eta_MPa_s_alpha", "alpha"))
         fm = tuple(
             FractionalMaxwell(youngs_modulus=e * MPA, viscosity=eta * MPA, alpha=a)
             for e, eta, a in zip(fm_doc["E_MPa"], fm_doc["eta_MPa_s_alpha"], fm_doc["alpha"], strict=True)
@@ -585,6 +593,7 @@ def parse_ca_mortar_table(doc: dict, source: str = "table") -> CAMortarTable:
         zener, zr2, prony = (), (), ()
         if "zener" in doc:
             z = doc["zener"]
+            same_length("zener", z, ("E1_MPa", "E2_MPa", "lambda_MPa_s"))
             zener = tuple(
                 Zener(youngs_modulus=e1 * MPA, delayed_modulus=e2 * MPA, viscosity=lam * MPA)
                 for e1, e2, lam in zip(z["E1_MPa"], z["E2_MPa"], z["lambda_MPa_s"], strict=True)
@@ -592,6 +601,7 @@ def parse_ca_mortar_table(doc: dict, source: str = "table") -> CAMortarTable:
             zr2 = tuple(z.get("R2", ()))
         if "prony" in doc:
             p = doc["prony"]
+            same_length("prony", p, ("G0_MPa", "g"))
             prony = tuple(
                 PronySeries(youngs_modulus=g0 * MPA, g=tuple(g), tau=tuple(p["tau_s"]))
                 for g0, g in zip(p["G0_MPa"], p["g"], strict=True)
