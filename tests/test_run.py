@@ -375,6 +375,38 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     assert not (out / "checkpoint.npz").exists()
 
 
+def test_resumed_run_keeps_the_snapshots_of_its_first_part(tmp_path, monkeypatch):
+    """Snapshots of a run stopped by Ctrl-C and resumed are those of the uninterrupted run, bit
+    for bit (Warp CPU launches are deterministic): the first part's are kept, not replaced by the
+    second part's alone."""
+    from warptrack.io.snapshots import Snapshots
+    from warptrack.solver import ExplicitSolver
+
+    snap = ["--set", "run.snapshot_every=100"]
+    straight, out = tmp_path / "straight", tmp_path / "stopped"
+    assert main(["run", "--out", str(straight), *SMALL, *snap]) == 0
+    step = ExplicitSolver.step
+    calls = [0]
+
+    def step_then_ctrl_c(self, *args, **kwargs):
+        step(self, *args, **kwargs)
+        calls[0] += 1
+        if calls[0] == 456:  # after step 455: the run stops at 460, between two snapshots
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(ExplicitSolver, "step", step_then_ctrl_c)
+    assert main(["run", "--out", str(out), *SMALL, *snap]) == 1
+    assert Snapshots.load(out / "snapshots.npz").count == 5  # steps 0, 100, ..., 400
+    monkeypatch.setattr(ExplicitSolver, "step", step)
+    assert main(["run", "--out", str(out), *SMALL, *snap, "--resume"]) == 0
+    a, b = Snapshots.load(straight / "snapshots.npz"), Snapshots.load(out / "snapshots.npz")
+    assert a.count == b.count > 5
+    np.testing.assert_array_equal(b.time, a.time)
+    np.testing.assert_array_equal(b.node_u, a.node_u)
+    np.testing.assert_array_equal(b.hex_stress, a.hex_stress)
+    np.testing.assert_array_equal(b.bodies.displacement, a.bodies.displacement)
+
+
 def test_sigterm_stops_the_run_after_the_chunk_with_a_checkpoint(tmp_path, monkeypatch):
     """SIGTERM (what a batch system sends before it kills a job) mid-chunk: the run finishes the
     chunk, stops as interrupted naming the signal and checkpoints that whole step; the SIGTERM

@@ -175,6 +175,31 @@ class Snapshots:
             bodies=None if self.bodies is None else self.bodies.subset(index),
         )
 
+    def after(self, earlier: "Snapshots") -> "Snapshots":
+        """``earlier``'s snapshots before this one's first time, then this one's: the snapshots of a
+        run resumed from a checkpoint, joined to those its first part wrote. ValueError if the two
+        do not hold the same quantities of the same mesh and bodies."""
+        if earlier.node_count != self.node_count or earlier.hex_count != self.hex_count:
+            raise ValueError(f"snapshots to join differ: {earlier.node_count} and {self.node_count} nodes, "
+                             f"stresses of {earlier.hex_count} and {self.hex_count} elements")
+        if (earlier.bodies is None) != (self.bodies is None) or (
+                self.bodies is not None and earlier.bodies.names != self.bodies.names):
+            raise ValueError("snapshots to join differ in their rigid bodies")
+        keep = np.flatnonzero(earlier.time < self.time[0]) if self.count else np.arange(earlier.count)
+        head = earlier.subset(keep)
+
+        def join(a, b):
+            return np.concatenate([a, b.astype(a.dtype, copy=False)])
+
+        bodies = None
+        if self.bodies is not None:
+            bodies = RigidBodyTracks(self.bodies.names, join(head.bodies.origin, self.bodies.origin),
+                                     join(head.bodies.displacement, self.bodies.displacement),
+                                     join(head.bodies.pitch, self.bodies.pitch))
+        return Snapshots(time=join(head.time, self.time), node_u=join(head.node_u, self.node_u),
+                         hex_stress=None if self.hex_stress is None else join(head.hex_stress, self.hex_stress),
+                         bodies=bodies)
+
     def von_mises(self) -> np.ndarray | None:
         """Element von Mises stress [Pa], shape [K, M], or None."""
         return None if self.hex_stress is None else von_mises(self.hex_stress)
