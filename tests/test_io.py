@@ -136,6 +136,23 @@ def test_snapshots_npz_roundtrip(cpu_run, tmp_path):
     np.testing.assert_array_equal(sub.time, snaps.time[::2])
 
 
+def test_snapshots_after_joins_at_the_first_time_and_refuses_another_mesh(cpu_run):
+    """:meth:`Snapshots.after` (a resume's join): the earlier part's snapshots before the later
+    part's first time, then the later part's; the earlier part's at or past that time are dropped
+    (they were recomputed); snapshots of another mesh are refused."""
+    _, snaps, _ = cpu_run
+    K = snaps.count
+    assert K >= 4
+    first, second = snaps.subset(slice(0, K - 1)), snaps.subset(slice(K // 2, K))  # overlap
+    joined = second.after(first)
+    np.testing.assert_array_equal(joined.time, snaps.time)
+    np.testing.assert_array_equal(joined.node_u, snaps.node_u)
+    np.testing.assert_array_equal(joined.hex_stress, snaps.hex_stress)
+    other = Snapshots(snaps.time, snaps.node_u[:, :-1], snaps.hex_stress)
+    with pytest.raises(ValueError, match="nodes"):
+        second.after(other)
+
+
 def test_von_mises_identities():
     rng = np.random.default_rng(7)
     s = rng.normal(size=(50, 6)) * 1e6
