@@ -151,6 +151,10 @@ def test_snapshots_after_joins_at_the_first_time_and_refuses_another_mesh(cpu_ru
     other = Snapshots(snaps.time, snaps.node_u[:, :-1], snaps.hex_stress)
     with pytest.raises(ValueError, match="nodes"):
         second.after(other)
+    model = cpu_run[0]
+    snaps.check_mesh(model)
+    with pytest.raises(ValueError, match="snapshots of another run"):
+        other.check_mesh(model)
 
 
 def test_von_mises_identities():

@@ -242,6 +242,18 @@ def test_longest_duration_keeps_the_leading_wheelset_on_the_model():
         check_duration(dataclasses.replace(sc.case, duration=1.001 * longest), sc.case.track_geometry())
 
 
+def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("")
+    assert main(["run", "--out", str(f), *SMALL]) == 2
+    assert "not a directory" in capsys.readouterr().err
+    bad = tmp_path / "case.toml"
+    bad.write_text("[track\nslabs = 3\n")
+    assert main(["run", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "not valid TOML" in err and str(bad) in err and len(err.strip().splitlines()) == 1
+
+
 def test_unknown_key_in_case_file(tmp_path):
     f = tmp_path / "case.toml"
     f.write_text("[vehicle]\nspeed_kmh = 250\nmass = 3\n")

@@ -408,7 +408,10 @@ def load_case(path=None, overrides: dict | None = None) -> Case:
     data = {}
     if path is not None:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as exc:
+                raise CaseError(f"case file {path}: not valid TOML ({exc})") from None
     return case_from_dict(data, overrides)
 
 

@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except (UserError, ValueError, FileNotFoundError, KeyError) as exc:
+    except (UserError, ValueError, OSError, KeyError) as exc:  # OSError: a path that cannot be read or written
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"warptrack {args.command}: error: {msg}", file=sys.stderr)
         return 2

@@ -163,6 +163,8 @@ class Recorder:
 
 def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     """Refuse to write into a directory holding another run unless told to."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: not a directory (a file of that name exists)")
     if out.exists() and (out / "summary.json").exists() and not (overwrite or resume):
         raise ValueError(f"--out {out}: the directory holds another run (summary.json); pass --overwrite "
                          f"to replace it or --resume to continue it")

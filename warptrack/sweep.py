@@ -262,6 +262,8 @@ def run_sweep(study: Study, out_dir, *, overrides: dict | None = None, workers: 
     out_dir = Path(out_dir).resolve()
     cases = study.cases(overrides)
     cases_dir = out_dir / "cases"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {out_dir}: not a directory (a file of that name exists)")
     cases_dir.mkdir(parents=True, exist_ok=True)
     _write_study_file(study, overrides, out_dir)
 

@@ -620,7 +620,11 @@ def load_ca_mortar_table(path: str | None = None) -> CAMortarTable:
         text = resources.files("warptrack").joinpath("data/ca_mortar.toml").read_text()
         return parse_ca_mortar_table(tomllib.loads(text), "data/ca_mortar.toml")
     with open(path, "rb") as fh:
-        return parse_ca_mortar_table(tomllib.load(fh), str(path))
+        try:
+            doc = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"CA mortar table {path}: not valid TOML ({exc})") from None
+    return parse_ca_mortar_table(doc, str(path))
 
 
 def _table(table) -> CAMortarTable:

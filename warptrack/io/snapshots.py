@@ -175,6 +175,17 @@ class Snapshots:
             bodies=None if self.bodies is None else self.bodies.subset(index),
         )
 
+    def check_mesh(self, mesh) -> None:
+        """ValueError unless these snapshots are of ``mesh`` (a Mesh or a Model): the same node
+        count and, where stresses were recorded, the same element count."""
+        mesh = getattr(mesh, "mesh", mesh)
+        if self.node_count != mesh.node_count:
+            raise ValueError(f"snapshots have {self.node_count} nodes, the mesh {mesh.node_count} "
+                             f"(snapshots of another run?)")
+        if self.hex_stress is not None and self.hex_count != mesh.hex_count:
+            raise ValueError(f"snapshots have stress of {self.hex_count} elements, the mesh {mesh.hex_count} "
+                             f"(snapshots of another run?)")
+
     def after(self, earlier: "Snapshots") -> "Snapshots":
         """``earlier``'s snapshots before this one's first time, then this one's: the snapshots of a
         run resumed from a checkpoint, joined to those its first part wrote. ValueError if the two

@@ -111,10 +111,7 @@ def write_usd(
     from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
     mesh = getattr(mesh, "mesh", mesh)
-    if snapshots.node_count != mesh.node_count:
-        raise ValueError(f"snapshots have {snapshots.node_count} nodes, the mesh {mesh.node_count}")
-    if snapshots.hex_stress is not None and snapshots.hex_count != mesh.hex_count:
-        raise ValueError(f"snapshots have stress of {snapshots.hex_count} elements, the mesh {mesh.hex_count}")
+    snapshots.check_mesh(mesh)
     if not (time_codes_per_second > 0):
         raise ValueError(f"time_codes_per_second = {time_codes_per_second} must be > 0")
     snaps = snapshots.every(every)

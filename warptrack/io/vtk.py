@@ -144,6 +144,7 @@ def write_vtk_series(
 ) -> Path:
     """``<basename>_<k>.vtu`` per snapshot and ``<basename>s.pvd`` in ``directory``; returns the .pvd."""
     directory = Path(directory)
+    snapshots.check_mesh(mesh)
     snaps = snapshots.every(every)
     width = max(4, len(str(max(snaps.count - 1, 0))))
     files = []
