@@ -210,14 +210,15 @@ def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_ch
     """``--overwrite`` with bad input leaves the old run as it was; with good input it leaves none
     of the old run's files (here its snapshots, which the new run does not write) and no other."""
     out = tmp_path / "run"
-    assert main(["run", "--out", str(out), *SMALL, "--set", "run.snapshot_every=20"]) == 0
+    short = ["--set", "run.duration_s=0.0002"]  # 135 steps: what is checked is which files stay
+    assert main(["run", "--out", str(out), *SMALL, *short, "--set", "run.snapshot_every=20"]) == 0
     (out / "notes.txt").write_text("the user's own file")
     first = (out / "summary.json").read_text()
     assert (out / "snapshots.npz").exists()
     assert main(["run", "--out", str(out), *SMALL, "--overwrite", "--set", "run.duration_s=30"]) == 2
     assert "run.duration_s" in capsys.readouterr().err
     assert (out / "summary.json").read_text() == first and (out / "snapshots.npz").exists()
-    assert main(["run", "--out", str(out), *SMALL, "--overwrite"]) == 0
+    assert main(["run", "--out", str(out), *SMALL, *short, "--overwrite"]) == 0
     assert not (out / "snapshots.npz").exists()
     assert (out / "notes.txt").read_text() == "the user's own file"
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
@@ -394,7 +395,7 @@ def test_resumed_run_keeps_the_snapshots_of_its_first_part(tmp_path, monkeypatch
     from warptrack.io.snapshots import Snapshots
     from warptrack.solver import ExplicitSolver
 
-    snap = ["--set", "run.snapshot_every=100"]
+    snap = ["--set", "run.snapshot_every=100", "--set", "run.duration_s=0.001"]  # 673 steps
     straight, out = tmp_path / "straight", tmp_path / "stopped"
     assert main(["run", "--out", str(straight), *SMALL, *snap]) == 0
     step = ExplicitSolver.step
