@@ -481,6 +481,23 @@ def test_weighted_stress_probe_records_the_weighted_sum(device):
         probes.add_stress_sum("bad", [1, 2], [1.0])
 
 
+def test_unreadable_checkpoint_is_refused_before_the_build(tmp_path, monkeypatch, capsys):
+    """A truncated or foreign checkpoint.npz is one error that says how to go on, given before the
+    model is built (on a fine preset the build takes the better part of a minute)."""
+    from warptrack import scenario
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("the model was built before the checkpoint was read")
+
+    monkeypatch.setattr(scenario, "build_scenario", no_build)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "checkpoint.npz").write_bytes(b"PK\x03\x04 truncated")
+    assert main(["run", "--out", str(out), *SMALL, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable checkpoint" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+
+
 def test_checkpoint_of_another_layout_is_refused(tmp_path):
     """A checkpoint written before the slot-major Prony layout (no format field) is refused with a
     message naming the file and the way out, instead of being read into the wrong slots."""

@@ -238,7 +238,17 @@ def save_checkpoint(path: Path, step: int, state, history: np.ndarray, extras: d
 def load_checkpoint(path: Path):
     """(step, state arrays, probe history, extras) of a checkpoint written by :func:`save_checkpoint`;
     a checkpoint of another state layout is refused."""
-    with np.load(path) as f:
+    import zipfile
+
+    try:
+        f = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a readable checkpoint ({exc}); pass --overwrite to start the run "
+                         "again") from None
+    if not isinstance(f, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: not a checkpoint (a single array, not an archive); pass --overwrite to "
+                         "start the run again")
+    with f:
         fmt = int(f["format"]) if "format" in f.files else 1
         if fmt != CHECKPOINT_FORMAT:
             raise ValueError(f"{path}: checkpoint format {fmt}, this warptrack reads format "
@@ -506,6 +516,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     resuming = resume and (out / "checkpoint.npz").exists()  # else a resume starts afresh
     if resuming and (out / "case.toml").exists():
         check_resumed_case(out, case)
+    ckpt = load_checkpoint(out / "checkpoint.npz") if resuming else None  # unreadable: refused before the build
     wp.init()
     check_device(case.device)
     t_start = time.perf_counter()
@@ -533,7 +544,6 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     ca_hexes = model.mesh.hex_set("ca_mortar")
     recorder = Recorder(model, sc.probes, rows_cap, sc.extras, envelope_hexes=ca_hexes)
     start_step = 0
-    ckpt = load_checkpoint(out / "checkpoint.npz") if resuming else None
     kept = _kept_preload(ckpt[3]) if ckpt is not None else None
     t0 = time.perf_counter()
     if kept is not None:  # the checkpoint's state is preloaded already: only the references
