@@ -47,7 +47,8 @@ def _run_files(run_dir: Path, need_snapshots: bool = True):
         raise UserError(f"{model_path} is missing (written by warptrack.io.results.save_model)")
     snap_path = run_dir / results.SNAPSHOTS_FILE
     if need_snapshots and not snap_path.exists():
-        raise UserError(f"{snap_path} is missing (written by Snapshots.save)")
+        raise UserError(f"{snap_path} is missing: the run recorded no snapshots (run it with --usd or "
+                        f"--set run.snapshot_every=N to record them)")
     return model_path, snap_path
 
 
