@@ -77,6 +77,21 @@ def test_symmetry_plane_and_unknown_set():
         b.fix("missing")
 
 
+def test_bad_element_is_named_with_its_likely_cause():
+    """An inverted element points to the node order; one whose nodes merged (a layer thinner
+    than the merge tolerance) points to its size, not to a node order that is right."""
+    from warptrack.mesh import hex_geometry, structured_block
+
+    nodes, hexes = structured_block((0, 0, 0), (1, 1, 1), (1, 1, 1))
+    with pytest.raises(MeshError, match="C3D8 node order"):
+        hex_geometry(nodes, hexes[:, [1, 0, 3, 2, 5, 4, 7, 6]])  # mirrored
+    b = ModelBuilder()
+    b.add_material(Material(density=1.0, youngs_modulus=1.0, poisson=0.2))
+    b.add_block("thin", (0, 0, 0), (1, 1, 1e-9), (1, 1, 1), 0)
+    with pytest.raises(MeshError, match="merge tolerance"):
+        b.finalize("cpu")
+
+
 @pytest.mark.parametrize("assembly", ["gather", "atomic"])
 def test_step_is_graph_capturable(device, assembly):
     """On CUDA, a loop of steps captured into a graph gives the same state as direct launches

@@ -254,9 +254,15 @@ def hex_geometry(nodes: np.ndarray, hexes: np.ndarray) -> HexGeometry:
                 bint += dNdx * det[:, None, None]
     bad = np.flatnonzero(min_det <= 0)
     if bad.size:
+        first = hexes[bad[0]]
+        if len(set(first.tolist())) < 8:  # collapsed: nodes merged, not a node-order mistake
+            why = ("a node appears twice in it: an edge shorter than the builder's merge tolerance "
+                   "(a layer or cell that thin?)")
+        else:
+            why = "check the C3D8 node order"
         raise MeshError(
             f"{bad.size} inverted or degenerate hexahedra (first: element {bad[0]}, nodes "
-            f"{hexes[bad[0]].tolist()}); check the C3D8 node order"
+            f"{first.tolist()}); {why}"
         )
     b = bint / vol[:, None, None]
     # γ_α = h_α − (h_α · x_i) b_i  (Flanagan & Belytschko 1981, eq. for the stabilisation vectors)
