@@ -222,6 +222,10 @@ def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_ch
     assert not (out / "snapshots.npz").exists()
     assert (out / "notes.txt").read_text() == "the user's own file"
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+    # --overwrite with --resume and no checkpoint to resume (a completed run) is a fresh run too
+    assert main(["run", "--out", str(out), *SMALL, *short, "--overwrite", "--set", "run.snapshot_every=20"]) == 0
+    assert main(["run", "--out", str(out), *SMALL, *short, "--overwrite", "--resume"]) == 0
+    assert not (out / "snapshots.npz").exists()
 
 
 def test_longest_duration_keeps_the_leading_wheelset_on_the_model():

@@ -522,7 +522,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     t_start = time.perf_counter()
     sc = sc_mod.build_scenario(case)  # bad input is refused here, before a run is replaced
     model = sc.model
-    if overwrite and not resume:
+    if overwrite and not resuming:  # a fresh run (with --resume too when there is no checkpoint)
         remove_run_files(out, echo)
     write_case(out, case)
     try:
