@@ -42,17 +42,19 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         overrides["track.preset"] = args.preset
     if args.device:
         overrides["run.device"] = args.device
-        if not args.scheduler and not args.report_only:  # a cluster's workers have their own devices
-            import warp as wp
+    device = overrides.get("run.device")
+    # checked here once, not case by case (a cluster's workers have their own devices)
+    if isinstance(device, str) and not args.scheduler and not args.report_only:
+        import warp as wp
 
-            from ..case import CaseError
-            from ..runner import check_device
+        from ..case import CaseError
+        from ..runner import check_device
 
-            wp.init()
-            try:
-                check_device(args.device)
-            except CaseError as exc:
-                raise UserError(str(exc)) from None
+        wp.init()
+        try:
+            check_device(device)
+        except CaseError as exc:
+            raise UserError(str(exc)) from None
     result = run_sweep(study, args.out, overrides=overrides, workers=args.workers, scheduler=args.scheduler,
                        progress=not args.no_progress, report_only=args.report_only)
     done = sum(o.status == "completed" for o in result.outcomes)
