@@ -188,7 +188,7 @@ def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
     (["--set", "run.duration_s=3"], ["run.duration_s", "far end", "track.slabs >="]),
     (["--set", "track.fastener_damping_kN_s_per_m=inf"], ["track.fastener_damping_kN_s_per_m", "finite"]),
     (["--set", "run.checkpoint_every_s=nan"], ["run.checkpoint_every_s", "finite"]),
-    (["--device", "cuda:7"], ["run.device", "not a device on this machine"]),
+    (["--device", "cuda:99"], ["run.device", "not a device on this machine"]),
     # no silent truncation or truth-testing of a value of the wrong kind
     (["--set", "track.slabs=3.5"], ["track.slabs", "expected an integer"]),
     (["--set", "mesh.ca_cells_z=2.5"], ["mesh.ca_cells_z", "expected an integer"]),
@@ -245,6 +245,14 @@ def test_longest_duration_keeps_the_leading_wheelset_on_the_model():
     assert inside.x_lead_end <= rail_end - END_MARGIN
     with pytest.raises(CaseError, match="run.duration_s"):
         check_duration(dataclasses.replace(sc.case, duration=1.001 * longest), sc.case.track_geometry())
+
+
+@pytest.mark.parametrize("command", [["creep", "--out", "{tmp}/creep"], ["verify", "--only", "patch"]])
+def test_device_option_of_the_other_commands_is_checked(tmp_path, capsys, command):
+    args = [c.format(tmp=tmp_path) for c in command]
+    assert main([*args, "--device", "cuda:99"]) == 2
+    err = capsys.readouterr().err
+    assert "--device = 'cuda:99' is not a device on this machine" in err and len(err.strip().splitlines()) == 1
 
 
 def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):

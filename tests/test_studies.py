@@ -273,8 +273,8 @@ def test_cli_study_list_and_show(capsys):
 def test_cli_sweep_refuses_a_missing_device_before_any_case(tmp_path, capsys):
     """A device this machine lacks is one error up front, not a failed case per case."""
     out = tmp_path / "sweep"
-    assert cli.main(["sweep", "speed", "--out", str(out), "--device", "cuda:7"]) == 2
-    assert "run.device = 'cuda:7' is not a device" in capsys.readouterr().err
+    assert cli.main(["sweep", "speed", "--out", str(out), "--device", "cuda:99"]) == 2
+    assert "run.device = 'cuda:99' is not a device" in capsys.readouterr().err
     assert not out.exists()
 
 

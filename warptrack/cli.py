@@ -20,6 +20,21 @@ class UserError(Exception):
     """Bad input from the command line or a case file; printed as one line, exit code 2."""
 
 
+def check_device_option(name: str, key: str = "--device") -> None:
+    """:class:`UserError` unless Warp has the device ``name`` on this machine (``key``: the option
+    or case key that gave it, for the message)."""
+    import warp as wp
+
+    from .case import CaseError
+    from .runner import check_device
+
+    wp.init()
+    try:
+        check_device(name, key)
+    except CaseError as exc:
+        raise UserError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import commands
 

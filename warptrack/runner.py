@@ -492,13 +492,14 @@ def _kept_preload(extras: dict) -> dict | None:
             "u_reference": np.asarray(extras["preload_u_reference"], dtype=np.float64)}
 
 
-def check_device(name: str) -> None:
-    """Refuse a ``run.device`` that this machine does not have, before anything is built."""
+def check_device(name: str, key: str = "run.device") -> None:
+    """Refuse a device (``key`` names the setting) that this machine does not have, before anything
+    is built."""
     try:
         wp.get_device(name)
     except (ValueError, RuntimeError):
         have = " | ".join(d.alias for d in wp.get_devices())
-        raise CaseError(f"run.device = {name!r} is not a device on this machine (here: {have})") from None
+        raise CaseError(f"{key} = {name!r} is not a device on this machine (here: {have})") from None
 
 
 def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = False, progress: bool = False,

@@ -87,6 +87,9 @@ def run_creep_command(args: argparse.Namespace) -> int:
     if args.steps_per_decade < 1:
         raise ValueError(f"--steps-per-decade must be >= 1, got {args.steps_per_decade}")
     ve.ca_mortar_fm(args.temperature_c)  # a clear error outside the table's range, before any FE work
+    from ..cli import check_device_option
+
+    check_device_option(args.device)
     result = creep.run_creep(args.temperature_c, args.mesh, args.bottom, args.device,
                              per_decade=args.steps_per_decade)
     clamp = creep.clamping_factor(args.mesh, args.device)

@@ -45,16 +45,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     device = overrides.get("run.device")
     # checked here once, not case by case (a cluster's workers have their own devices)
     if isinstance(device, str) and not args.scheduler and not args.report_only:
-        import warp as wp
+        from ..cli import check_device_option
 
-        from ..case import CaseError
-        from ..runner import check_device
-
-        wp.init()
-        try:
-            check_device(device)
-        except CaseError as exc:
-            raise UserError(str(exc)) from None
+        check_device_option(device, "run.device")
     result = run_sweep(study, args.out, overrides=overrides, workers=args.workers, scheduler=args.scheduler,
                        progress=not args.no_progress, report_only=args.report_only)
     done = sum(o.status == "completed" for o in result.outcomes)

@@ -35,8 +35,10 @@ def run(args) -> int:
 
     from ..cli import UserError
 
+    from ..cli import check_device_option
+
     wp.config.quiet = True
-    wp.init()
+    check_device_option(args.device)
     available = groups()
     names = args.only or list(available)
     unknown = [n for n in names if n not in available]
