@@ -276,8 +276,8 @@ def _converted(to_si):
 
 
 def _not_valid(name: str, value, convert) -> "CaseError":
-    kind = getattr(convert, "kind", None)
-    return CaseError(f"{name} = {value!r} is not a valid value" + (f" (expected {kind})" if kind else ""))
+    """The error for a ``value`` that ``convert`` (one of the converters above) refused."""
+    return CaseError(f"{name} = {value!r} is not a valid value (expected {convert.kind})")
 
 
 # (section, key, Case field, SI -> user, user -> SI)

@@ -618,15 +618,16 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         data = snaps.to_numpy()
         k = min(slot[0], cap)
         data.bodies = sc_mod.vehicle_bodies(sc, body_q.numpy().reshape(cap, 10)[:k], body_x.numpy()[:k])
-        if ckpt is not None and start_step % every:  # the resumed state, off the snapshot grid
-            data = data.subset(slice(1, None))
-        if ckpt is not None and (out / "snapshots.npz").exists():  # keep the first part's snapshots
-            from .io.snapshots import Snapshots
+        if ckpt is not None:  # a resume: keep the snapshots its first part wrote
+            if start_step % every:  # the resumed state, off the snapshot grid
+                data = data.subset(slice(1, None))
+            if (out / "snapshots.npz").exists():
+                from .io.snapshots import Snapshots
 
-            try:
-                data = data.after(Snapshots.load(out / "snapshots.npz"))
-            except ValueError as exc:
-                echo(f"note: the snapshots before the resume are not kept ({exc})")
+                try:
+                    data = data.after(Snapshots.load(out / "snapshots.npz"))
+                except ValueError as exc:
+                    echo(f"note: the snapshots before the resume are not kept ({exc})")
         data.save(out / "snapshots.npz")
         if case.usd:
             from .io.usd import write_usd

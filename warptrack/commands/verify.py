@@ -33,9 +33,7 @@ def groups():
 def run(args) -> int:
     import warp as wp
 
-    from ..cli import UserError
-
-    from ..cli import check_device_option
+    from ..cli import UserError, check_device_option
 
     wp.config.quiet = True
     check_device_option(args.device)
