@@ -157,6 +157,32 @@ def test_snapshots_after_joins_at_the_first_time_and_refuses_another_mesh(cpu_ru
         other.check_mesh(model)
 
 
+def test_run_snapshot_parts_join_and_a_finished_file_supersedes_them(cpu_run, tmp_path):
+    """The snapshots of a run directory (:func:`load_run_snapshots`): part files written at
+    checkpoints join in number order; the finished snapshots.npz holds them, and parts it holds
+    that a kill left behind (between its write and their deletion) are not joined again; a part
+    written after it (a resumed run killed outright) is. Exact equality: the files copy bits."""
+    from warptrack.io.snapshots import load_run_snapshots, save_run_snapshots, save_snapshot_part, snapshot_parts
+
+    _, snaps, _ = cpu_run
+    K = snaps.count
+    assert K >= 4 and load_run_snapshots(tmp_path) is None
+    save_snapshot_part(tmp_path, snaps.subset(slice(0, 2)))
+    save_snapshot_part(tmp_path, snaps.subset(slice(2, K - 1)))
+    assert [n for n, _ in snapshot_parts(tmp_path)] == [1, 2]
+    np.testing.assert_array_equal(load_run_snapshots(tmp_path).node_u, snaps.node_u[:K - 1])
+    stale = {n: f.read_bytes() for n, f in snapshot_parts(tmp_path)}
+    save_run_snapshots(tmp_path, snaps)
+    assert snapshot_parts(tmp_path) == []
+    for n, data in stale.items():  # as if killed before the parts were deleted
+        (tmp_path / f"snapshots.part{n:04d}.npz").write_bytes(data)
+    np.testing.assert_array_equal(load_run_snapshots(tmp_path).time, snaps.time)
+    path = save_snapshot_part(tmp_path, snaps.subset(slice(K - 2, K)))  # a later run's part
+    assert path.name == "snapshots.part0003.npz"
+    np.testing.assert_array_equal(load_run_snapshots(tmp_path).node_u, snaps.node_u)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
 def test_von_mises_identities():
     rng = np.random.default_rng(7)
     s = rng.normal(size=(50, 6)) * 1e6

@@ -213,13 +213,14 @@ def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_ch
     short = ["--set", "run.duration_s=0.0002"]  # 135 steps: what is checked is which files stay
     assert main(["run", "--out", str(out), *SMALL, *short, "--set", "run.snapshot_every=20"]) == 0
     (out / "notes.txt").write_text("the user's own file")
+    (out / "snapshots.part0001.npz").write_bytes((out / "snapshots.npz").read_bytes())  # a killed run's part
     first = (out / "summary.json").read_text()
     assert (out / "snapshots.npz").exists()
     assert main(["run", "--out", str(out), *SMALL, "--overwrite", "--set", "run.duration_s=30"]) == 2
     assert "run.duration_s" in capsys.readouterr().err
     assert (out / "summary.json").read_text() == first and (out / "snapshots.npz").exists()
     assert main(["run", "--out", str(out), *SMALL, *short, "--overwrite"]) == 0
-    assert not (out / "snapshots.npz").exists()
+    assert not (out / "snapshots.npz").exists() and not (out / "snapshots.part0001.npz").exists()
     assert (out / "notes.txt").read_text() == "the user's own file"
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
     # --overwrite with --resume and no checkpoint to resume (a completed run) is a fresh run too
@@ -400,16 +401,36 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
     assert not (out / "checkpoint.npz").exists()
 
 
-def test_resumed_run_keeps_the_snapshots_of_its_first_part(tmp_path, monkeypatch):
+#: snapshots every 100 steps of a 673-step run
+SNAP = ["--set", "run.snapshot_every=100", "--set", "run.duration_s=0.001"]
+
+
+@pytest.fixture(scope="module")
+def straight_snapshots(tmp_path_factory):
+    """The snapshots of an uninterrupted run of SNAP."""
+    from warptrack.io.snapshots import Snapshots
+
+    out = tmp_path_factory.mktemp("straight")
+    assert main(["run", "--out", str(out), *SMALL, *SNAP]) == 0
+    return Snapshots.load(out / "snapshots.npz")
+
+
+def _assert_same_snapshots(a, b):
+    assert a.count == b.count > 5
+    np.testing.assert_array_equal(b.time, a.time)
+    np.testing.assert_array_equal(b.node_u, a.node_u)
+    np.testing.assert_array_equal(b.hex_stress, a.hex_stress)
+    np.testing.assert_array_equal(b.bodies.displacement, a.bodies.displacement)
+
+
+def test_resumed_run_keeps_the_snapshots_of_its_first_part(tmp_path, monkeypatch, straight_snapshots):
     """Snapshots of a run stopped by Ctrl-C and resumed are those of the uninterrupted run, bit
     for bit (Warp CPU launches are deterministic): the first part's are kept, not replaced by the
     second part's alone."""
     from warptrack.io.snapshots import Snapshots
     from warptrack.solver import ExplicitSolver
 
-    snap = ["--set", "run.snapshot_every=100", "--set", "run.duration_s=0.001"]  # 673 steps
-    straight, out = tmp_path / "straight", tmp_path / "stopped"
-    assert main(["run", "--out", str(straight), *SMALL, *snap]) == 0
+    snap, out = SNAP, tmp_path / "stopped"
     step = ExplicitSolver.step
     calls = [0]
 
@@ -424,12 +445,54 @@ def test_resumed_run_keeps_the_snapshots_of_its_first_part(tmp_path, monkeypatch
     assert Snapshots.load(out / "snapshots.npz").count == 5  # steps 0, 100, ..., 400
     monkeypatch.setattr(ExplicitSolver, "step", step)
     assert main(["run", "--out", str(out), *SMALL, *snap, "--resume"]) == 0
-    a, b = Snapshots.load(straight / "snapshots.npz"), Snapshots.load(out / "snapshots.npz")
-    assert a.count == b.count > 5
-    np.testing.assert_array_equal(b.time, a.time)
-    np.testing.assert_array_equal(b.node_u, a.node_u)
-    np.testing.assert_array_equal(b.hex_stress, a.hex_stress)
-    np.testing.assert_array_equal(b.bodies.displacement, a.bodies.displacement)
+    _assert_same_snapshots(straight_snapshots, Snapshots.load(out / "snapshots.npz"))
+
+
+class _Killed(BaseException):
+    """Stands for SIGKILL: nothing of the run's code runs after it (no except, no summary)."""
+
+
+def test_run_killed_outright_keeps_its_snapshots_and_resumes(tmp_path, monkeypatch, capsys, straight_snapshots):
+    """A process killed outright (no signal it can handle) keeps the snapshots recorded up to its
+    last periodic checkpoint, as part files beside it: they load and export as the run's
+    snapshots, a fresh run into the directory is refused (it would replace the checkpoint), and
+    a resume gives the uninterrupted run's snapshots bit for bit (Warp CPU launches are
+    deterministic), leaving no part file."""
+    from warptrack.io.snapshots import load_run_snapshots, snapshot_parts
+    from warptrack.solver import ExplicitSolver
+
+    out = tmp_path / "killed"
+    every_chunk = ["--set", "run.checkpoint_every_s=1e-9"]  # a checkpoint after every chunk
+    step = ExplicitSolver.step
+    calls = [0]
+
+    def step_then_kill(self, *args, **kwargs):
+        step(self, *args, **kwargs)
+        calls[0] += 1
+        if calls[0] == 456:  # the last whole chunk (and checkpoint) before it is step 455's
+            raise _Killed
+
+    monkeypatch.setattr(ExplicitSolver, "step", step_then_kill)
+    with pytest.raises(_Killed):
+        main(["run", "--out", str(out), *SMALL, *SNAP, *every_chunk])
+    monkeypatch.setattr(ExplicitSolver, "step", step)
+    assert not (out / "summary.json").exists() and not (out / "snapshots.npz").exists()
+    step_done = load_checkpoint(out / "checkpoint.npz")[0]
+    assert 0 < step_done < 456
+    kept = load_run_snapshots(out)
+    assert len(snapshot_parts(out)) >= 2  # written at the checkpoints, not at the end
+    assert kept.count == step_done // 100 + 1  # steps 0, 100, ... up to the checkpoint
+    np.testing.assert_array_equal(kept.node_u, straight_snapshots.node_u[:kept.count])
+    np.testing.assert_array_equal(kept.bodies.pitch, straight_snapshots.bodies.pitch[:kept.count])
+    assert main(["export-vtk", str(out), "--out", str(tmp_path / "vtk")]) == 0
+    assert len(list((tmp_path / "vtk").glob("*.vtu"))) == kept.count
+    # a fresh run would lose the checkpoint: refused, naming both ways on
+    assert main(["run", "--out", str(out), *SMALL, *SNAP]) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint" in err and "--resume" in err and "--overwrite" in err
+    assert main(["run", "--out", str(out), *SMALL, *SNAP, "--resume"]) == 0
+    assert snapshot_parts(out) == []
+    _assert_same_snapshots(straight_snapshots, load_run_snapshots(out))
 
 
 def test_sigterm_stops_the_run_after_the_chunk_with_a_checkpoint(tmp_path, monkeypatch):

@@ -183,12 +183,16 @@ def test_rerun_runs_only_the_missing_cases(tmp_path):
     # and one killed mid-run: the runner left status "interrupted" and a checkpoint
     (tmp_path / "cases" / ids[2] / "summary.json").write_text(json.dumps({"status": "interrupted"}))
     (tmp_path / "cases" / ids[2] / "checkpoint.npz").write_bytes(b"")
+    # and one whose process was killed outright (SIGKILL): a periodic checkpoint and no summary
+    (tmp_path / "cases" / ids[0] / "summary.json").unlink()
+    (tmp_path / "cases" / ids[0] / "checkpoint.npz").write_bytes(b"")
     third = run_sweep(study, tmp_path, runner=fake_run_case, progress=False)
-    assert sorted(third.ran) == sorted(ids[1:])
-    assert sorted(_runs(tmp_path)[3:]) == sorted([f"{ids[1]} 0", f"{ids[2]} 1"])  # the interrupted one resumed
+    assert sorted(third.ran) == sorted(ids)
+    # the interrupted and the killed one resumed, the one without a checkpoint ran afresh
+    assert sorted(_runs(tmp_path)[3:]) == sorted([f"{ids[0]} 1", f"{ids[1]} 0", f"{ids[2]} 1"])
     summary = json.loads((tmp_path / "sweep_summary.json").read_text())
     assert summary["completed"] == 3 and summary["failed"] == []
-    assert [c["ran_now"] for c in summary["cases"]] == [False, True, True]
+    assert [c["ran_now"] for c in summary["cases"]] == [True, True, True]
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -168,6 +168,11 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     if out.exists() and (out / "summary.json").exists() and not (overwrite or resume):
         raise ValueError(f"--out {out}: the directory holds another run (summary.json); pass --overwrite "
                          f"to replace it or --resume to continue it")
+    if out.exists() and (out / "checkpoint.npz").exists() and not (overwrite or resume):
+        # no summary.json: the process was killed outright (a stop it could handle writes one)
+        raise ValueError(f"--out {out}: the directory holds the checkpoint of a run that did not finish "
+                         f"(checkpoint.npz, no summary: killed?); pass --resume to continue it or "
+                         f"--overwrite to replace it")
     if resume and not overwrite and not (out / "checkpoint.npz").exists() and (out / "summary.json").exists():
         status = json.loads((out / "summary.json").read_text()).get("status")
         raise ValueError(f"--resume {out}: no checkpoint to continue (the run there is {status}); pass "
@@ -179,14 +184,19 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
 RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz",
              "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
              "figure11_table8.png")
+# and the snapshot part files (warptrack.io.snapshots.snapshot_parts)
 
 
 def remove_run_files(out: Path, echo=print) -> None:
     """Delete the files of the run in ``out`` (:data:`RUN_FILES`), so that none of a replaced run
     (snapshots of a finer mesh, say) is left beside the new one; other files stay, and an export
     folder of the old run gets a note."""
+    from .io.snapshots import snapshot_parts
+
     for name in RUN_FILES:
         (out / name).unlink(missing_ok=True)
+    for _, part in snapshot_parts(out):
+        part.unlink(missing_ok=True)
     if (out / "vtk").is_dir():
         echo(f"note: {out / 'vtk'} holds an export of the replaced run; it is left as it was")
 
@@ -343,7 +353,7 @@ class ChunkRunner:
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,
              record_every: int, out: Path, checkpoint_every: float, start_step: int = 0,
              progress: bool = True, energy_check=None, on_record=None, graph: bool = True,
-             checkpoint_extras=None) -> dict:
+             checkpoint_extras=None, on_checkpoint=None) -> dict:
     """Step ``steps`` times from ``start_step``; returns {status, steps_done, wall_s, final state}.
 
     Steps go in chunks of ``record_every``, each followed by a probe record (:class:`ChunkRunner`;
@@ -353,6 +363,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
     wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
     after each probe record (snapshots). ``checkpoint_extras(elapsed_s) -> dict`` gives the extras
     each checkpoint carries (:func:`save_checkpoint`), ``elapsed_s`` [s] the loop's wall time so far.
+    ``on_checkpoint()`` is called just before each periodic checkpoint is written (the snapshots
+    recorded since the last one go to disk then, so that a process killed outright keeps them).
     """
     model = solver.model
     bar = None
@@ -399,6 +411,8 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
                             raise RunError(f"runaway energy at step {n} (t = {n * dt:.6g} s): {msg}")
                 if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
                     t_ckpt = now
+                    if on_checkpoint is not None:
+                        on_checkpoint()
                     save_checkpoint(out / "checkpoint.npz", n, a, recorder.to_numpy(),
                                     checkpoint_extras(now - t_wall0) if checkpoint_extras else None)
                 if stop.signal is not None and n < steps:
@@ -583,10 +597,10 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     t_compile = time.perf_counter() - t0
     check(d)
     del c, d
-    snaps, on_record = None, None
+    snaps, on_record, on_checkpoint = None, None, None
     every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
     if every:
-        from .io.snapshots import SnapshotRecorder
+        from .io.snapshots import SnapshotRecorder, load_run_snapshots, save_snapshot_part
 
         every = max(case.record_every, (every // case.record_every) * case.record_every)
         cap = sc.steps // every + 2
@@ -605,30 +619,49 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
             slot[0] += 1
 
         snapshot(a)  # the first record sizes the stress buffer outside any graph capture
+        # a resumed state off the snapshot grid is not a snapshot of the run: its slot is left out
+        first_kept = 1 if ckpt is not None and start_step % every else 0
+        earlier = None
+        if ckpt is not None:  # a resume: the snapshots its first part(s) wrote come first
+            try:
+                earlier = load_run_snapshots(out)
+            except (ValueError, OSError) as exc:
+                echo(f"note: the snapshots before the resume are not kept ({exc})")
+
+        def recorded(start):
+            """The snapshots of slots ``start`` … recorded so far, with the vehicle at their times."""
+            data = snaps.to_numpy(start)
+            k = start + data.count
+            data.bodies = sc_mod.vehicle_bodies(sc, body_q[10 * start:10 * k].numpy().reshape(-1, 10),
+                                                body_x[start:k].numpy())
+            return data
+
+        flushed = [first_kept]
 
         def on_record(state, n):
             if n % every == 0:
                 snapshot(state)
 
+        def on_checkpoint():
+            data = recorded(flushed[0])
+            if data.count:
+                save_snapshot_part(out, data)
+                flushed[0] += data.count
+
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
-                    graph=case.cuda_graph, checkpoint_extras=checkpoint_extras)
+                    graph=case.cuda_graph, checkpoint_extras=checkpoint_extras, on_checkpoint=on_checkpoint)
     rows = recorder.to_numpy()
     if snaps is not None:
-        data = snaps.to_numpy()
-        k = min(slot[0], cap)
-        data.bodies = sc_mod.vehicle_bodies(sc, body_q.numpy().reshape(cap, 10)[:k], body_x.numpy()[:k])
-        if ckpt is not None:  # a resume: keep the snapshots its first part wrote
-            if start_step % every:  # the resumed state, off the snapshot grid
-                data = data.subset(slice(1, None))
-            if (out / "snapshots.npz").exists():
-                from .io.snapshots import Snapshots
+        from .io.snapshots import save_run_snapshots
 
-                try:
-                    data = data.after(Snapshots.load(out / "snapshots.npz"))
-                except ValueError as exc:
-                    echo(f"note: the snapshots before the resume are not kept ({exc})")
-        data.save(out / "snapshots.npz")
+        data = recorded(first_kept)
+        if earlier is not None:
+            try:
+                data = data.after(earlier)
+            except ValueError as exc:
+                echo(f"note: the snapshots before the resume are not kept ({exc})")
+        save_run_snapshots(out, data)
         if case.usd:
             from .io.usd import write_usd
 

@@ -9,7 +9,8 @@ Output layout of ``run_sweep(study, DIR)``::
     DIR/sweep_summary.json    per case: status, error, whether it ran now, wall time; the failed ones
 
 Resumable: a case whose summary.json says "completed" is not run again; an "interrupted" one with a
-checkpoint continues from it (``resume=True``); any other is run afresh. A case that fails (the
+checkpoint continues from it (``resume=True``), as does one with a checkpoint and no summary (its
+process was killed outright); any other is run afresh. A case that fails (the
 runner returns status "failed" or raises) is reported with its error and the others go on.
 
 The runner is any callable ``runner(case, out_dir, *, overwrite, resume, progress) -> dict`` that
@@ -95,7 +96,8 @@ def run_one(case, case_dir: str, runner=None, return_files: bool = False, progre
     case_dir = Path(case_dir)
     runner = runner or _default_runner()
     prior = read_summary(case_dir)
-    resume = bool(prior and prior.get("status") == "interrupted" and (case_dir / "checkpoint.npz").exists())
+    # interrupted (a summary says so), or killed outright (a checkpoint and no summary): continue it
+    resume = (case_dir / "checkpoint.npz").exists() and (prior is None or prior.get("status") == "interrupted")
     case_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with _RUN_LOCK:

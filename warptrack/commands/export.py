@@ -1,8 +1,9 @@
 """``warptrack export-usd``, ``export-vtk`` and ``export-inp``: exports of a finished run directory.
 
 A run directory holds ``model.npz`` (:func:`warptrack.io.results.save_model`) and
-``snapshots.npz`` (:meth:`warptrack.io.snapshots.Snapshots.save`); see
-:mod:`warptrack.io.results` for the layout. Only ``export-inp`` works without snapshots.
+``snapshots.npz`` (:meth:`warptrack.io.snapshots.Snapshots.save`; of a run killed outright, the
+part files it wrote at its checkpoints instead); see :mod:`warptrack.io.results` for the layout.
+Only ``export-inp`` works without snapshots.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ def register(subparsers) -> None:
 def _run_files(run_dir: Path, need_snapshots: bool = True):
     from ..cli import UserError
     from ..io import results
+    from ..io.snapshots import snapshot_parts
 
     if not run_dir.exists():
         raise UserError(f"run directory {run_dir} does not exist")
@@ -46,10 +48,22 @@ def _run_files(run_dir: Path, need_snapshots: bool = True):
     if not model_path.exists():
         raise UserError(f"{model_path} is missing (written by warptrack.io.results.save_model)")
     snap_path = run_dir / results.SNAPSHOTS_FILE
-    if need_snapshots and not snap_path.exists():
+    if need_snapshots and not snap_path.exists() and not snapshot_parts(snap_path.parent):
         raise UserError(f"{snap_path} is missing: the run recorded no snapshots (run it with --usd or "
                         f"--set run.snapshot_every=N to record them)")
     return model_path, snap_path
+
+
+def _snapshots(snap_path: Path):
+    """The run's snapshots: snapshots.npz and, of a run killed outright, the parts it wrote at its
+    checkpoints (:func:`warptrack.io.snapshots.load_run_snapshots`)."""
+    from ..cli import UserError
+    from ..io.snapshots import load_run_snapshots
+
+    try:
+        return load_run_snapshots(snap_path.parent)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _every(n: int) -> int:
@@ -62,12 +76,11 @@ def _every(n: int) -> int:
 
 def run_export_usd(args: argparse.Namespace) -> int:
     from ..io import results
-    from ..io.snapshots import load_snapshots
     from ..io.usd import write_usd
 
     model_path, snap_path = _run_files(args.run_dir)
     mesh, _ = results.load_mesh(model_path)
-    snaps = load_snapshots(snap_path)
+    snaps = _snapshots(snap_path)
     parts = None if not args.parts else [p.strip() for p in args.parts.split(",") if p.strip()]
     out = args.out or args.run_dir / results.USD_FILE
     write_usd(out, mesh, snaps, scale=args.scale, every=_every(args.every), parts=parts,
@@ -78,12 +91,11 @@ def run_export_usd(args: argparse.Namespace) -> int:
 
 def run_export_vtk(args: argparse.Namespace) -> int:
     from ..io import results
-    from ..io.snapshots import load_snapshots
     from ..io.vtk import write_vtk_series
 
     model_path, snap_path = _run_files(args.run_dir)
     mesh, _ = results.load_mesh(model_path)
-    snaps = load_snapshots(snap_path)
+    snaps = _snapshots(snap_path)
     out = args.out or args.run_dir / results.VTK_DIR
     pvd = write_vtk_series(out, mesh, snaps, every=_every(args.every), encoding="ascii" if args.ascii else "binary")
     print(f"wrote {pvd} ({len(range(0, snaps.count, args.every))} .vtu files)")

@@ -220,10 +220,14 @@ class Snapshots:
         return None if self.hex_stress is None else vertical_stress(self.hex_stress)
 
     # -- files ------------------------------------------------------------------------------
-    def save(self, path) -> Path:
-        """Write ``.npz`` (layout in the module docstring); returns the path."""
+    def save(self, path, merged_parts: int | None = None) -> Path:
+        """Write ``.npz`` (layout in the module docstring) atomically (a temporary file, then
+        renamed: a process killed while writing leaves the previous file); returns the path.
+        ``merged_parts``: the run directory's part files this file holds (:func:`save_run_snapshots`)."""
         path = Path(path)
         data = {"format": np.array(SNAPSHOTS_FORMAT), "time": self.time, "node_u": self.node_u}
+        if merged_parts is not None:
+            data["merged_parts"] = np.array(int(merged_parts))
         if self.hex_stress is not None:
             data["hex_stress"] = self.hex_stress
         if self.bodies is not None:
@@ -232,8 +236,10 @@ class Snapshots:
             data["body_displacement"] = self.bodies.displacement
             data["body_pitch"] = self.bodies.pitch
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as f:
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
             np.savez_compressed(f, **data)
+        tmp.replace(path)
         return path
 
     @classmethod
@@ -253,6 +259,68 @@ class Snapshots:
                 time=z["time"], node_u=z["node_u"],
                 hex_stress=z["hex_stress"] if "hex_stress" in z else None, bodies=bodies,
             )
+
+
+# -- the snapshots of a run directory ------------------------------------------------------------
+# A run writes the snapshots recorded since its last checkpoint as a part file next to each periodic
+# checkpoint (snapshots.part0001.npz, ...), so that a process killed outright (no signal it can
+# handle) keeps them, and snapshots.npz, all of them, when it ends; that file notes the highest part
+# number it holds (``merged_parts``) and the parts go. A part numbered above it (a killed run's, or
+# one left by a kill between the two steps) comes after snapshots.npz.
+
+RUN_SNAPSHOTS_FILE = "snapshots.npz"
+PART_PREFIX, PART_SUFFIX = "snapshots.part", ".npz"
+
+
+def snapshot_parts(run_dir) -> list[tuple[int, Path]]:
+    """(number, path) of the part files in ``run_dir``, in number order."""
+    parts = []
+    for f in Path(run_dir).glob(f"{PART_PREFIX}*{PART_SUFFIX}"):
+        digits = f.name[len(PART_PREFIX):-len(PART_SUFFIX)]
+        if digits.isdigit():
+            parts.append((int(digits), f))
+    return sorted(parts)
+
+
+def _merged_parts(path: Path) -> int:
+    with np.load(path, allow_pickle=False) as z:
+        return int(z["merged_parts"]) if "merged_parts" in z.files else 0
+
+
+def save_snapshot_part(run_dir, snapshots: Snapshots) -> Path:
+    """Write ``snapshots`` as the next part file of ``run_dir`` (numbered after every part there
+    and every part snapshots.npz holds); returns its path."""
+    run_dir = Path(run_dir)
+    full = run_dir / RUN_SNAPSHOTS_FILE
+    last = max([n for n, _ in snapshot_parts(run_dir)] + [_merged_parts(full) if full.exists() else 0])
+    return snapshots.save(run_dir / f"{PART_PREFIX}{last + 1:04d}{PART_SUFFIX}")
+
+
+def save_run_snapshots(run_dir, snapshots: Snapshots) -> Path:
+    """Write ``snapshots`` (all of the run's) as ``run_dir``/snapshots.npz, then delete the part
+    files it replaces; returns its path."""
+    run_dir = Path(run_dir)
+    parts = snapshot_parts(run_dir)
+    full = run_dir / RUN_SNAPSHOTS_FILE
+    last = max([n for n, _ in parts] + [_merged_parts(full) if full.exists() else 0])
+    path = snapshots.save(full, merged_parts=last)
+    for _, f in parts:
+        f.unlink(missing_ok=True)
+    return path
+
+
+def load_run_snapshots(run_dir) -> Snapshots | None:
+    """The snapshots a run in ``run_dir`` wrote: snapshots.npz joined with the part files numbered
+    after those it holds (each from its first time on, :meth:`Snapshots.after`); None if there are
+    none. ValueError if the files do not join (snapshots of different meshes)."""
+    run_dir = Path(run_dir)
+    full = run_dir / RUN_SNAPSHOTS_FILE
+    data, merged = (Snapshots.load(full), _merged_parts(full)) if full.exists() else (None, 0)
+    for n, f in snapshot_parts(run_dir):
+        if n > merged:
+            part = Snapshots.load(f)
+            data = part if data is None else part.after(data)
+    return data
 
 
 def save_snapshots(path, snapshots: Snapshots) -> Path:
@@ -361,14 +429,16 @@ class SnapshotRecorder:
         """Recordings that found no free slot (synchronises)."""
         return max(0, self.recorded_count() - self.capacity)
 
-    def to_numpy(self) -> Snapshots:
-        """Host copies of the recorded slots (one synchronisation); later recordings do not change them."""
+    def to_numpy(self, start: int = 0) -> Snapshots:
+        """Host copies of the recorded slots from slot ``start`` on (one synchronisation; only those
+        slots are copied); later recordings do not change them."""
         k = min(self.recorded_count(), self.capacity)
+        j = min(max(0, int(start)), k)
         stress = None
         if self.record_stress and self.hex_stress is not None:
-            stress = self.hex_stress.numpy()[:k].reshape(k, self.model.hex_count, 6).copy()
+            stress = self.hex_stress[j:k].numpy().reshape(k - j, self.model.hex_count, 6).copy()
         return Snapshots(
-            time=self.time.numpy()[:k].copy(),
-            node_u=self.node_u.numpy()[:k].reshape(k, self.model.node_count, 3).copy(),
+            time=self.time[j:k].numpy().copy(),
+            node_u=self.node_u[j:k].numpy().reshape(k - j, self.model.node_count, 3).copy(),
             hex_stress=stress,
         )
