@@ -85,6 +85,27 @@ def test_direct_and_cg_agree(device):
     np.testing.assert_allclose(w_direct, w_cg, rtol=CG_AGREEMENT_TOL)
 
 
+def test_auto_on_a_large_cpu_model_is_the_amg_host_cg(monkeypatch):
+    """``solve_static(method="auto")`` on a CPU model above ``DIRECT_MAX_DOFS`` (the threshold
+    lowered so that the cantilever is above it) takes the AMG-preconditioned host CG at dt = inf,
+    not Warp's CG (slow on CPUs), and gives the direct solve's tip deflection to the CG
+    tolerance (CG_AGREEMENT_TOL: the host CG stops at a relative residual of 1e-8, float32
+    operator); a finite increment still takes the device CG, and "amg" there is refused."""
+    from warptrack import solver as solver_mod
+
+    model, solver, tip = V.cantilever((20, 2, 2), "cpu")
+    s0, s1 = model.state(), model.state()
+    solver.solve_static(s0, s1, Control(), method="direct")
+    w_direct = s1.node_u.numpy()[tip, 2].mean()
+    monkeypatch.setattr(solver_mod, "DIRECT_MAX_DOFS", 3 * model.node_count - 1)
+    info = solver.solve_static(s0, s1, Control(), tol=1e-8)
+    assert info["method"] == "amg" and info["residual"] <= info["tolerance"]
+    np.testing.assert_allclose(s1.node_u.numpy()[tip, 2].mean(), w_direct, rtol=CG_AGREEMENT_TOL)
+    assert solver_mod.auto_static_method(model, 0.05) == "cg"
+    with pytest.raises(ValueError, match="dt = inf"):
+        solver.solve_static(s0, s1, Control(), dt=0.05, method="amg")
+
+
 REFINEMENT_GAIN = 10.0
 """Least reduction of the true residual that the mixed-precision refinement must bring [-]. On
 this cantilever it measured 41× (2.49 → 0.061 N); the floor is the float32 force evaluation's

@@ -286,7 +286,7 @@ def solve_static_with_loads(solver, state_in, state_out, control, node_loads=Non
     if method == "auto":
         from .solver import auto_static_method
 
-        direct = model.prony_history_count and auto_static_method(model) == "direct"
+        direct = model.prony_history_count and auto_static_method(model, math.inf) == "direct"
         if model.device.is_cpu and not direct:
             method = "amg" if 3 * model.node_count >= AMG_MIN_DOFS else "host"
         else:

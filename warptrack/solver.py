@@ -410,10 +410,15 @@ preset's half model (219k DOFs) factorises in about 2 minutes; the fine preset o
 DOFs) ran out of memory. Larger models use matrix-free CG."""
 
 
-def auto_static_method(model: Model) -> str:
-    """What ``solve_static(method="auto")`` uses: "direct" on CPU devices up to
-    :data:`DIRECT_MAX_DOFS`, "cg" otherwise."""
-    return "direct" if (model.device.is_cpu and 3 * model.node_count <= DIRECT_MAX_DOFS) else "cg"
+def auto_static_method(model: Model, dt: float = math.inf) -> str:
+    """What ``solve_static(method="auto")`` uses for the time increment ``dt`` [s]: on CPU devices
+    "direct" up to :data:`DIRECT_MAX_DOFS`, above it "amg" for the fully relaxed solve (dt = inf)
+    and "cg" for a finite increment; "cg" on GPUs."""
+    if not model.device.is_cpu:
+        return "cg"
+    if 3 * model.node_count <= DIRECT_MAX_DOFS:
+        return "direct"
+    return "amg" if math.isinf(dt) else "cg"
 
 
 def dashpot_rates(model: Model) -> np.ndarray:
@@ -737,12 +742,28 @@ class ExplicitSolver:
         at ``dt = inf`` the CG solution is then refined in mixed precision (:meth:`_refine_cg`).
         ``method``: ``"cg"`` (matrix-free on the device), ``"direct"`` (the same operator assembled
         on the host, :mod:`warptrack.static`, sparse LU: exact, for models up to a few 10⁵ DOFs;
-        the factorisation is cached per Δt) or ``"auto"`` (direct on CPU devices up to
-        :data:`DIRECT_MAX_DOFS`, CG otherwise). Velocities are zero in ``state_out``. Returns {iterations, residual,
-        tolerance, method}.
+        the factorisation is cached per Δt), ``"amg"`` (dt = inf only: the CG's vector algebra on
+        the host in float64 with the smoothed-aggregation preconditioner of :meth:`amg_hierarchy`,
+        :func:`warptrack.coupling.host_static_solve`; Warp's CG is slow on CPU devices, its dot
+        products ~30 ms a call) or ``"auto"`` (:func:`auto_static_method`: on CPU devices direct up
+        to :data:`DIRECT_MAX_DOFS`, AMG above it at dt = inf; CG otherwise). Velocities are zero in
+        ``state_out``. Returns {iterations, residual, tolerance, method}.
         """
         import warp.optim.linear as wpl
 
+        dt = float(dt)
+        if method == "auto":
+            method = auto_static_method(self.model, dt)
+        if method not in ("cg", "direct", "amg"):
+            raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg', 'direct' or 'amg'")
+        if method == "amg":
+            if not math.isinf(dt):
+                raise ValueError(f"solve_static: method = 'amg' solves the fully relaxed state only (dt = inf), "
+                                 f"got dt = {dt:g} s; use 'cg' or 'direct'")
+            from .coupling import host_static_solve
+
+            return host_static_solve(self, state_in, state_out, control, tol=tol, maxiter=maxiter,
+                                     preconditioner="amg")
         model = self.model
         d = model.device
         N = model.node_count
@@ -753,7 +774,6 @@ class ExplicitSolver:
                 Ax=wp.zeros(N, dtype=wp.vec3, device=d),
             )
         s = self._static
-        dt = float(dt)
 
         def internal(u, du, prony_in, prony_out, out, u_lo=None):
             self.static_forces(u, du, prony_in, prony_out, out, dt, u_lo)
@@ -776,10 +796,6 @@ class ExplicitSolver:
                   inputs=[model.node_mass, model.node_free, model.node_f_const, self.node_f_ext,
                           wp.vec3(*control.gravity)],
                   outputs=[s["rhs"]], device=d)
-        if method == "auto":
-            method = auto_static_method(model)
-        if method not in ("cg", "direct"):
-            raise ValueError(f"solve_static: method = {method!r} is not 'auto', 'cg' or 'direct'")
         refinements = None
         if method == "direct":
             x = self._direct_solve(s["rhs"].numpy().astype(np.float64).ravel(), dt).reshape(-1, 3)
