@@ -214,6 +214,8 @@ def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_ch
     assert main(["run", "--out", str(out), *SMALL, *short, "--set", "run.snapshot_every=20"]) == 0
     (out / "notes.txt").write_text("the user's own file")
     (out / "snapshots.part0001.npz").write_bytes((out / "snapshots.npz").read_bytes())  # a killed run's part
+    for name in ("checkpoint.tmp.npz", "snapshots.part0002.npz.tmp"):  # ones killed mid-write leave
+        (out / name).write_bytes(b"")
     first = (out / "summary.json").read_text()
     assert (out / "snapshots.npz").exists()
     assert main(["run", "--out", str(out), *SMALL, "--overwrite", "--set", "run.duration_s=30"]) == 2
@@ -221,6 +223,7 @@ def test_overwrite_replaces_every_file_of_the_run_and_only_after_its_input_is_ch
     assert (out / "summary.json").read_text() == first and (out / "snapshots.npz").exists()
     assert main(["run", "--out", str(out), *SMALL, *short, "--overwrite"]) == 0
     assert not (out / "snapshots.npz").exists() and not (out / "snapshots.part0001.npz").exists()
+    assert not (out / "checkpoint.tmp.npz").exists() and not (out / "snapshots.part0002.npz.tmp").exists()
     assert (out / "notes.txt").read_text() == "the user's own file"
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
     # --overwrite with --resume and no checkpoint to resume (a completed run) is a fresh run too

@@ -183,8 +183,9 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
 #: the files a run writes into its directory (all of them go when ``--overwrite`` replaces it)
 RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz",
              "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
-             "figure11_table8.png")
-# and the snapshot part files (warptrack.io.snapshots.snapshot_parts)
+             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp")
+# and the snapshot part files (warptrack.io.snapshots.snapshot_parts); the .tmp files are those a
+# process killed while writing a checkpoint or snapshots leaves (both are written, then renamed)
 
 
 def remove_run_files(out: Path, echo=print) -> None:
@@ -197,6 +198,8 @@ def remove_run_files(out: Path, echo=print) -> None:
         (out / name).unlink(missing_ok=True)
     for _, part in snapshot_parts(out):
         part.unlink(missing_ok=True)
+    for tmp in out.glob("snapshots.part*.npz.tmp"):
+        tmp.unlink(missing_ok=True)
     if (out / "vtk").is_dir():
         echo(f"note: {out / 'vtk'} holds an export of the replaced run; it is left as it was")
 
