@@ -181,6 +181,9 @@ def test_run_snapshot_parts_join_and_a_finished_file_supersedes_them(cpu_run, tm
     assert path.name == "snapshots.part0003.npz"
     np.testing.assert_array_equal(load_run_snapshots(tmp_path).node_u, snaps.node_u)
     assert not list(tmp_path.glob("*.tmp"))
+    (tmp_path / "snapshots.npz").write_bytes(b"not an archive")  # damaged: named, not a zipfile error
+    with pytest.raises(ValueError, match="snapshots.npz: not a readable snapshots file"):
+        load_run_snapshots(tmp_path)
 
 
 def test_von_mises_identities():

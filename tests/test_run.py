@@ -498,6 +498,31 @@ def test_run_killed_outright_keeps_its_snapshots_and_resumes(tmp_path, monkeypat
     _assert_same_snapshots(straight_snapshots, load_run_snapshots(out))
 
 
+def test_snapshots_that_cannot_be_written_do_not_lose_the_run(tmp_path, monkeypatch, capsys):
+    """A snapshot file that cannot be written (disk full, here a raised OSError) neither stops
+    the run nor loses its results: a part at a checkpoint is written later with the rest (the
+    run's end has them all), and a failed final write leaves the histories and a completed
+    summary that says what was not written."""
+    from warptrack.io import snapshots as snapshots_io
+    from warptrack.io.snapshots import Snapshots
+
+    def disk_full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    short = ["--set", "run.duration_s=0.0002", "--set", "run.snapshot_every=20"]  # 135 steps: 7 snapshots
+    monkeypatch.setattr(snapshots_io, "save_snapshot_part", disk_full)
+    out = tmp_path / "parts_fail"
+    assert main(["run", "--out", str(out), *SMALL, *short, "--set", "run.checkpoint_every_s=1e-9"]) == 0
+    assert "snapshots not written at this checkpoint" in capsys.readouterr().out
+    assert Snapshots.load(out / "snapshots.npz").count == 135 // 20 + 1
+    monkeypatch.setattr(snapshots_io, "save_run_snapshots", disk_full)
+    out = tmp_path / "final_fails"
+    assert main(["run", "--out", str(out), *SMALL, *short]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and "No space left" in summary["snapshots_error"]
+    assert (out / "histories.npz").exists() and not (out / "snapshots.npz").exists()
+
+
 def test_sigterm_stops_the_run_after_the_chunk_with_a_checkpoint(tmp_path, monkeypatch):
     """SIGTERM (what a batch system sends before it kills a job) mid-chunk: the run finishes the
     chunk, stops as interrupted naming the signal and checkpoints that whole step; the SIGTERM

@@ -648,15 +648,21 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         def on_checkpoint():
             data = recorded(flushed[0])
             if data.count:
-                save_snapshot_part(out, data)
+                try:
+                    save_snapshot_part(out, data)
+                except (OSError, ValueError) as exc:  # a part not written must not stop the run:
+                    echo(f"note: snapshots not written at this checkpoint ({exc}); they stay in memory")
+                    return  # the next checkpoint, or the run's end, writes them
                 flushed[0] += data.count
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
                     graph=case.cuda_graph, checkpoint_extras=checkpoint_extras, on_checkpoint=on_checkpoint)
     rows = recorder.to_numpy()
+    write_histories(out, recorder.columns, rows)  # before the snapshots, whose writing may fail
+    snapshots_error = None
     if snaps is not None:
-        from .io.snapshots import save_run_snapshots
+        from .io import snapshots as snapshots_io
 
         data = recorded(first_kept)
         if earlier is not None:
@@ -664,13 +670,16 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
                 data = data.after(earlier)
             except ValueError as exc:
                 echo(f"note: the snapshots before the resume are not kept ({exc})")
-        save_run_snapshots(out, data)
-        if case.usd:
-            from .io.usd import write_usd
+        try:
+            snapshots_io.save_run_snapshots(out, data)
+            if case.usd:
+                from .io.usd import write_usd
 
-            write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale, bodies=data.bodies,
-                      body_half_extents=sc_mod.VEHICLE_BODY_HALF_EXTENTS)
-    write_histories(out, recorder.columns, rows)
+                write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale, bodies=data.bodies,
+                          body_half_extents=sc_mod.VEHICLE_BODY_HALF_EXTENTS)
+        except (OSError, ValueError) as exc:  # the run's results must not be lost with them
+            snapshots_error = f"snapshots not written: {exc}"
+            echo(f"note: {snapshots_error}")
     maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
     centroids = model.mesh.nodes[model.mesh.hexes[ca_hexes]].mean(axis=1)
     np.savez(out / "ca_mortar_plan.npz", x=centroids[:, 0], y=centroids[:, 1], stress=recorder.envelope.numpy(),
@@ -700,6 +709,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "preload_solves": [dict(s) for s in pre.get("solves", [])],
         "case": case.to_toml_dict(),
     }
+    if snapshots_error:
+        summary["snapshots_error"] = snapshots_error
     write_summary(out, summary)
     if loop["status"] == "completed":
         (out / "checkpoint.npz").unlink(missing_ok=True)

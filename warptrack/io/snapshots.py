@@ -244,8 +244,8 @@ class Snapshots:
 
     @classmethod
     def load(cls, path) -> "Snapshots":
-        """Read a file written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as z:
+        """Read a file written by :meth:`save`; ValueError naming the file if it is not one."""
+        with _open_npz(path) as z:
             fmt = str(z["format"]) if "format" in z else "?"
             if fmt != SNAPSHOTS_FORMAT:
                 raise ValueError(f"{path}: not a warptrack snapshots file (format {fmt!r}, expected {SNAPSHOTS_FORMAT!r})")
@@ -282,8 +282,21 @@ def snapshot_parts(run_dir) -> list[tuple[int, Path]]:
     return sorted(parts)
 
 
+def _open_npz(path):
+    """``np.load`` of an ``.npz`` archive; ValueError naming the file if it is not a readable one."""
+    import zipfile
+
+    try:
+        z = np.load(Path(path), allow_pickle=False)
+    except (ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a readable snapshots file ({exc})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: not a snapshots file (a single array, not an archive)")
+    return z
+
+
 def _merged_parts(path: Path) -> int:
-    with np.load(path, allow_pickle=False) as z:
+    with _open_npz(path) as z:
         return int(z["merged_parts"]) if "merged_parts" in z.files else 0
 
 
