@@ -603,7 +603,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     snaps, on_record, on_checkpoint = None, None, None
     every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
     if every:
-        from .io.snapshots import SnapshotRecorder, load_run_snapshots, save_snapshot_part
+        from .io.snapshots import SnapshotRecorder
 
         every = max(case.record_every, (every // case.record_every) * case.record_every)
         cap = sc.steps // every + 2
@@ -624,12 +624,6 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         snapshot(a)  # the first record sizes the stress buffer outside any graph capture
         # a resumed state off the snapshot grid is not a snapshot of the run: its slot is left out
         first_kept = 1 if ckpt is not None and start_step % every else 0
-        earlier = None
-        if ckpt is not None:  # a resume: the snapshots its first part(s) wrote come first
-            try:
-                earlier = load_run_snapshots(out)
-            except (ValueError, OSError) as exc:
-                echo(f"note: the snapshots before the resume are not kept ({exc})")
 
         def recorded(start):
             """The snapshots of slots ``start`` … recorded so far, with the vehicle at their times."""
@@ -646,6 +640,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
                 snapshot(state)
 
         def on_checkpoint():
+            from .io.snapshots import save_snapshot_part
+
             data = recorded(flushed[0])
             if data.count:
                 try:
@@ -665,10 +661,12 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         from .io import snapshots as snapshots_io
 
         data = recorded(first_kept)
-        if earlier is not None:
-            try:
-                data = data.after(earlier)
-            except ValueError as exc:
+        if ckpt is not None:  # a resume: the snapshots its first part(s) wrote come first (this
+            try:              # part's own files, all from its first snapshot's time on, drop out)
+                earlier = snapshots_io.load_run_snapshots(out)
+                if earlier is not None:
+                    data = data.after(earlier)
+            except (OSError, ValueError) as exc:
                 echo(f"note: the snapshots before the resume are not kept ({exc})")
         try:
             snapshots_io.save_run_snapshots(out, data)
