@@ -85,25 +85,42 @@ def test_direct_and_cg_agree(device):
     np.testing.assert_allclose(w_direct, w_cg, rtol=CG_AGREEMENT_TOL)
 
 
+AMG_REFINEMENT_GAIN = 3.0
+"""Least reduction of the true residual that the refinement of the AMG host CG must bring [-].
+On this cantilever it measured 6.1× (0.448 → 0.074 N, against the device CG's refined 0.057 N):
+less than the device CG's 41× because the host CG's float64 vector algebra leaves only the
+float32 displacement write's rounding to correct. 3 leaves a factor 2."""
+
+
 def test_auto_on_a_large_cpu_model_is_the_amg_host_cg(monkeypatch):
     """``solve_static(method="auto")`` on a CPU model above ``DIRECT_MAX_DOFS`` (the threshold
     lowered so that the cantilever is above it) takes the AMG-preconditioned host CG at dt = inf,
-    not Warp's CG (slow on CPUs), and gives the direct solve's tip deflection to the CG
+    not Warp's CG (slow on CPUs), into a fresh state: the direct solve's tip deflection to the CG
     tolerance (CG_AGREEMENT_TOL: the host CG stops at a relative residual of 1e-8, float32
-    operator); a finite increment still takes the device CG, and "amg" there is refused."""
+    operator). Like the device CG it is refined: its reported residual is the true one, and
+    without the refinement (``CG_REFINEMENTS = 0``) it ends ≥ AMG_REFINEMENT_GAIN times higher.
+    A finite increment still takes the device CG, and "amg" there is refused."""
     from warptrack import solver as solver_mod
 
     model, solver, tip = V.cantilever((20, 2, 2), "cpu")
-    s0, s1 = model.state(), model.state()
-    solver.solve_static(s0, s1, Control(), method="direct")
-    w_direct = s1.node_u.numpy()[tip, 2].mean()
+    s0 = model.state()
+    direct_out = model.state()
+    solver.solve_static(s0, direct_out, Control(), method="direct")
+    w_direct = direct_out.node_u.numpy()[tip, 2].mean()
     monkeypatch.setattr(solver_mod, "DIRECT_MAX_DOFS", 3 * model.node_count - 1)
-    info = solver.solve_static(s0, s1, Control(), tol=1e-8)
-    assert info["method"] == "amg" and info["residual"] <= info["tolerance"]
-    np.testing.assert_allclose(s1.node_u.numpy()[tip, 2].mean(), w_direct, rtol=CG_AGREEMENT_TOL)
-    assert solver_mod.auto_static_method(model, 0.05) == "cg"
+    amg_out = model.state()
+    refined = solver.solve_static(s0, amg_out, Control(), tol=1e-8)
+    assert refined["method"] == "amg" and refined["refinements"] >= 1
+    assert refined["cg_residual"] <= refined["tolerance"]
+    np.testing.assert_allclose(amg_out.node_u.numpy()[tip, 2].mean(), w_direct, rtol=CG_AGREEMENT_TOL)
+    monkeypatch.setattr(solver_mod, "CG_REFINEMENTS", 0)
+    plain = solver.solve_static(s0, model.state(), Control(), tol=1e-8)
+    assert plain["refinements"] == 0
+    assert refined["residual"] * AMG_REFINEMENT_GAIN <= plain["residual"]
+    finite = solver.solve_static(s0, model.state(), Control(), dt=0.05, tol=1e-8)
+    assert finite["method"] == "cg"
     with pytest.raises(ValueError, match="dt = inf"):
-        solver.solve_static(s0, s1, Control(), dt=0.05, method="amg")
+        solver.solve_static(s0, model.state(), Control(), dt=0.05, method="amg")
 
 
 REFINEMENT_GAIN = 10.0

@@ -744,7 +744,7 @@ class MovingLoad:
 
 # -- host-side CG for CPU devices -----------------------------------------------------------------
 def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, tol: float = 1e-7,
-                      maxiter: int | None = None, preconditioner: str = "jacobi") -> dict:
+                      maxiter: int | None = None, preconditioner: str = "jacobi", refine: bool = False) -> dict:
     """The fully relaxed (dt = inf) static solve of ``ExplicitSolver.solve_static``, with the
     vector algebra of the preconditioned CG in numpy (float64) and the operator on the solver's
     own kernels; extra nodal loads ``node_loads`` [N] ([node_count, 3]).
@@ -753,6 +753,14 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     the smoothed-aggregation hierarchy of ``solver.amg_hierarchy()``, :mod:`warptrack.amg`, built
     from the assembled stiffness once per solver: tens to hundreds of iterations where Jacobi
     takes thousands on a track model).
+
+    ``refine``: after the CG, take the true residual of the displacement written (float32 +
+    remainder, as the explicit step reads it) with the step's kernels and solve for its
+    correction again, as ``solve_static``'s CG does (:meth:`ExplicitSolver._refine_cg`: at most
+    :data:`~warptrack.solver.CG_REFINEMENTS` rounds to
+    :data:`~warptrack.solver.CG_REFINEMENT_TOL`, while each halves the residual); the report's
+    ``residual`` is then that true residual, ``cg_residual`` the first CG's own and
+    ``refinements`` the rounds. Without it (the preload's path) ``residual`` is the CG's own.
 
     Work-around for CPU devices: ``warp.optim.linear.cg`` reduces its dot products with tile
     kernels that cost ~30 ms per call on the CPU (Warp 1.19), 30× the operator, so a rail solve
@@ -807,30 +815,57 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
             return z_flat.reshape(N, 3)
     else:
         raise ValueError(f"host_static_solve: preconditioner must be 'jacobi' or 'amg', got {preconditioner!r}")
+    maxiter = maxiter or 20 * N
+
+    def cg(r, atol):
+        """Preconditioned CG for K du = r (r is overwritten); returns (du, iterations, the
+        recurrence's residual norm)."""
+        du = np.zeros((N, 3))
+        z = precondition(r)
+        p = z.copy()
+        rz = np.vdot(r, z)
+        it, res = 0, np.linalg.norm(r)
+        while res > atol and it < maxiter:
+            Ap = -neg_internal(p)
+            alpha = rz / np.vdot(p, Ap)
+            du += alpha * p
+            r -= alpha * Ap
+            res = np.linalg.norm(r)
+            z = precondition(r)
+            rz_new = np.vdot(r, z)
+            p = z + (rz_new / rz) * p
+            rz = rz_new
+            it += 1
+        return du, it, float(res)
+
     b_norm = np.linalg.norm(r)
     atol = tol * max(b_norm, 1e-300)
-    du = np.zeros((N, 3))
-    z = precondition(r)
-    p = z.copy()
-    rz = np.vdot(r, z)
-    it = 0
-    maxiter = maxiter or 20 * N
-    res = b_norm
-    while res > atol and it < maxiter:
-        Ap = -neg_internal(p)
-        alpha = rz / np.vdot(p, Ap)
-        du += alpha * p
-        r -= alpha * Ap
-        res = np.linalg.norm(r)
-        z = precondition(r)
-        rz_new = np.vdot(r, z)
-        p = z + (rz_new / rz) * p
-        rz = rz_new
-        it += 1
+    du, it, res = cg(r, atol)
     state_out.time.assign(state_in.time.numpy())
-    state_out.set_displacement(u0 + du)
+    u = u0 + du
+    state_out.set_displacement(u)
+    report = {"method": "host" if preconditioner == "jacobi" else "amg"}
+    if refine:
+        cg_res, rounds, last = res, 0, math.inf
+        while True:
+            r = (neg_internal(u_dev=state_out.node_u, u_lo=state_out.node_u_lo) + f_ext) * free
+            res = float(np.linalg.norm(r))
+            if not math.isfinite(res):
+                break
+            if res > last:  # the last correction made it worse: take it back
+                u, res, rounds = u_prev, last, rounds - 1
+                state_out.set_displacement(u)
+                break
+            if res <= atol or rounds >= solver_mod.CG_REFINEMENTS or res > 0.5 * last:
+                break
+            last, u_prev = res, u
+            ddu, k, _ = cg(r, solver_mod.CG_REFINEMENT_TOL * res)
+            it += k
+            u = u + ddu
+            state_out.set_displacement(u)
+            rounds += 1
+        report.update(refinements=rounds, cg_residual=cg_res)
     state_out.node_v.zero_()
     if model.prony_history_count:
         state_out.hex_prony.zero_()
-    return {"iterations": it, "residual": float(res), "tolerance": float(atol),
-            "method": "host" if preconditioner == "jacobi" else "amg"}
+    return {"iterations": it, "residual": float(res), "tolerance": float(atol), **report}

@@ -763,7 +763,7 @@ class ExplicitSolver:
             from .coupling import host_static_solve
 
             return host_static_solve(self, state_in, state_out, control, tol=tol, maxiter=maxiter,
-                                     preconditioner="amg")
+                                     preconditioner="amg", refine=True)
         model = self.model
         d = model.device
         N = model.node_count
