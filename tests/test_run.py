@@ -161,6 +161,19 @@ def test_refuses_a_directory_with_another_run(run_dir, capsys):
     assert "--out" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("left", [["snapshots.part0001.npz"], ["case.toml", "model.npz", "snapshots.npz"]])
+def test_refuses_the_files_of_a_run_that_did_not_finish(tmp_path, capsys, left):
+    """A directory with a dead run's files and neither summary nor checkpoint (killed before its
+    first checkpoint, or one run without checkpoints): a fresh run there is refused in one line
+    naming the files and ``--overwrite`` (its snapshots would be joined to the new run's)."""
+    for name in left:
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "notes.txt").write_text("the user's")
+    assert main(["run", "--out", str(tmp_path), *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert "did not finish" in err and left[0] in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+
+
 def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
     """`--resume` on a directory whose run completed (no checkpoint) says so in one line instead of
     running the whole case again into it."""
@@ -498,25 +511,47 @@ def test_run_killed_outright_keeps_its_snapshots_and_resumes(tmp_path, monkeypat
     _assert_same_snapshots(straight_snapshots, load_run_snapshots(out))
 
 
-def test_snapshots_that_cannot_be_written_do_not_lose_the_run(tmp_path, monkeypatch, capsys):
+def test_snapshots_that_cannot_be_written_do_not_lose_the_run(tmp_path, monkeypatch, capsys, straight_snapshots):
     """A snapshot file that cannot be written (disk full, here a raised OSError) neither stops
-    the run nor loses its results: a part at a checkpoint is written later with the rest (the
-    run's end has them all), and a failed final write leaves the histories and a completed
-    summary that says what was not written."""
+    the run nor loses its results. A part refused at one checkpoint is written with the next
+    one's: a run killed later still has every snapshot up to its last checkpoint, bit for bit
+    the uninterrupted run's. A failed final write leaves the histories and a completed summary
+    that says what was not written."""
     from warptrack.io import snapshots as snapshots_io
-    from warptrack.io.snapshots import Snapshots
+    from warptrack.io.snapshots import load_run_snapshots
+    from warptrack.solver import ExplicitSolver
 
     def disk_full(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    short = ["--set", "run.duration_s=0.0002", "--set", "run.snapshot_every=20"]  # 135 steps: 7 snapshots
-    monkeypatch.setattr(snapshots_io, "save_snapshot_part", disk_full)
-    out = tmp_path / "parts_fail"
-    assert main(["run", "--out", str(out), *SMALL, *short, "--set", "run.checkpoint_every_s=1e-9"]) == 0
+    save_part, calls = snapshots_io.save_snapshot_part, [0]
+
+    def first_part_fails(*args, **kwargs):
+        calls[0] += 1
+        return disk_full() if calls[0] == 1 else save_part(*args, **kwargs)
+
+    step, steps = ExplicitSolver.step, [0]
+
+    def step_then_kill(self, *args, **kwargs):
+        step(self, *args, **kwargs)
+        steps[0] += 1
+        if steps[0] == 456:
+            raise _Killed
+
+    monkeypatch.setattr(snapshots_io, "save_snapshot_part", first_part_fails)
+    monkeypatch.setattr(ExplicitSolver, "step", step_then_kill)
+    out = tmp_path / "part_fails"
+    with pytest.raises(_Killed):
+        main(["run", "--out", str(out), *SMALL, *SNAP, "--set", "run.checkpoint_every_s=1e-9"])
+    monkeypatch.setattr(ExplicitSolver, "step", step)
     assert "snapshots not written at this checkpoint" in capsys.readouterr().out
-    assert Snapshots.load(out / "snapshots.npz").count == 135 // 20 + 1
+    kept = load_run_snapshots(out)
+    assert kept.count == load_checkpoint(out / "checkpoint.npz")[0] // 100 + 1 == 5  # steps 0 ... 400
+    np.testing.assert_array_equal(kept.node_u, straight_snapshots.node_u[:kept.count])
+
     monkeypatch.setattr(snapshots_io, "save_run_snapshots", disk_full)
     out = tmp_path / "final_fails"
+    short = ["--set", "run.duration_s=0.0002", "--set", "run.snapshot_every=20"]
     assert main(["run", "--out", str(out), *SMALL, *short]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and "No space left" in summary["snapshots_error"]

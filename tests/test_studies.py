@@ -195,6 +195,28 @@ def test_rerun_runs_only_the_missing_cases(tmp_path):
     assert [c["ran_now"] for c in summary["cases"]] == [True, True, True]
 
 
+def test_a_checkpoint_that_cannot_be_resumed_runs_the_case_afresh(tmp_path):
+    """A killed case whose checkpoint the runner refuses to resume (a ValueError: another case,
+    another layout, a damaged file) is run afresh in the same sweep, and the refusal is kept."""
+    study = study_from_dict(TINY_STUDY)
+    ids = [sc.case_id for sc in study.cases()]
+    run_sweep(study, tmp_path, runner=fake_run_case, progress=False)
+    killed = tmp_path / "cases" / ids[0]
+    (killed / "summary.json").unlink()
+    (killed / "checkpoint.npz").write_bytes(b"")
+
+    def refusing_resume(case, out_dir, *, overwrite=False, resume=False, progress=False):
+        if resume:
+            raise ValueError(f"{out_dir}/checkpoint.npz: not a readable checkpoint")
+        return fake_run_case(case, out_dir, overwrite=overwrite, resume=resume, progress=progress)
+
+    again = run_sweep(study, tmp_path, runner=refusing_resume, progress=False)
+    assert again.ran == [ids[0]] and not again.failed
+    assert _runs(tmp_path)[3:] == [f"{ids[0]} 0"]  # the fresh run
+    assert "not a readable checkpoint" in (killed / "resume_refused.txt").read_text()
+    assert json.loads((killed / "summary.json").read_text())["status"] == "completed"
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_failing_case_does_not_stop_the_others(tmp_path, workers):
     study = study_from_dict(TINY_STUDY)

@@ -168,11 +168,17 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
     if out.exists() and (out / "summary.json").exists() and not (overwrite or resume):
         raise ValueError(f"--out {out}: the directory holds another run (summary.json); pass --overwrite "
                          f"to replace it or --resume to continue it")
-    if out.exists() and (out / "checkpoint.npz").exists() and not (overwrite or resume):
+    if out.is_dir() and not (overwrite or resume):
         # no summary.json: the process was killed outright (a stop it could handle writes one)
-        raise ValueError(f"--out {out}: the directory holds the checkpoint of a run that did not finish "
-                         f"(checkpoint.npz, no summary: killed?); pass --resume to continue it or "
-                         f"--overwrite to replace it")
+        if (out / "checkpoint.npz").exists():
+            raise ValueError(f"--out {out}: the directory holds the checkpoint of a run that did not finish "
+                             f"(checkpoint.npz, no summary: killed?); pass --resume to continue it or "
+                             f"--overwrite to replace it")
+        left = run_files_in(out)
+        if left:
+            raise ValueError(f"--out {out}: the directory holds files of a run that did not finish "
+                             f"({', '.join(left[:3])}{', ...' if len(left) > 3 else ''}; no summary: killed?); "
+                             f"pass --overwrite to replace them")
     if resume and not overwrite and not (out / "checkpoint.npz").exists() and (out / "summary.json").exists():
         status = json.loads((out / "summary.json").read_text()).get("status")
         raise ValueError(f"--resume {out}: no checkpoint to continue (the run there is {status}); pass "
@@ -188,19 +194,23 @@ RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histor
 # process killed while writing a checkpoint or snapshots leaves (both are written, then renamed)
 
 
+def run_files_in(out: Path) -> list[str]:
+    """The names of the run files (:data:`RUN_FILES`, the snapshot parts) in ``out``."""
+    from .io.snapshots import snapshot_parts
+
+    return [n for n in RUN_FILES if (out / n).exists()] + [f.name for _, f in snapshot_parts(out)]
+
+
 def remove_run_files(out: Path, echo=print) -> None:
     """Delete the files of the run in ``out`` (:data:`RUN_FILES`), so that none of a replaced run
     (snapshots of a finer mesh, say) is left beside the new one; other files stay, and an export
     folder of the old run gets a note."""
-    from .io.snapshots import snapshot_parts
-
-    for name in RUN_FILES:
+    replaced = run_files_in(out)
+    for name in replaced:
         (out / name).unlink(missing_ok=True)
-    for _, part in snapshot_parts(out):
-        part.unlink(missing_ok=True)
     for tmp in out.glob("snapshots.part*.npz.tmp"):
         tmp.unlink(missing_ok=True)
-    if (out / "vtk").is_dir():
+    if replaced and (out / "vtk").is_dir():
         echo(f"note: {out / 'vtk'} holds an export of the replaced run; it is left as it was")
 
 
@@ -540,8 +550,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     t_start = time.perf_counter()
     sc = sc_mod.build_scenario(case)  # bad input is refused here, before a run is replaced
     model = sc.model
-    if overwrite and not resuming:  # a fresh run (with --resume too when there is no checkpoint)
-        remove_run_files(out, echo)
+    if not resuming:  # a fresh run (with --resume too when there is no checkpoint): none of an
+        remove_run_files(out, echo)  # earlier run's files may stay (check_output_dir asked first)
     write_case(out, case)
     try:
         from .io.results import save_model
@@ -668,16 +678,22 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
                     data = data.after(earlier)
             except (OSError, ValueError) as exc:
                 echo(f"note: the snapshots before the resume are not kept ({exc})")
+        # a file that cannot be written (a full disk, a USD library error) must not lose the run
         try:
             snapshots_io.save_run_snapshots(out, data)
-            if case.usd:
+        except Exception as exc:
+            snapshots_error = f"snapshots not written: {type(exc).__name__}: {exc}"
+            echo(f"note: {snapshots_error}")
+        if case.usd:
+            try:
                 from .io.usd import write_usd
 
                 write_usd(out / "snapshots.usd", model, data, scale=case.usd_scale, bodies=data.bodies,
                           body_half_extents=sc_mod.VEHICLE_BODY_HALF_EXTENTS)
-        except (OSError, ValueError) as exc:  # the run's results must not be lost with them
-            snapshots_error = f"snapshots not written: {exc}"
-            echo(f"note: {snapshots_error}")
+            except Exception as exc:
+                usd_error = f"snapshots.usd not written: {type(exc).__name__}: {exc}"
+                snapshots_error = f"{snapshots_error}; {usd_error}" if snapshots_error else usd_error
+                echo(f"note: {usd_error}")
     maxima = sc_mod.summarize(sc, recorder.columns, rows, u_ref)
     centroids = model.mesh.nodes[model.mesh.hexes[ca_hexes]].mean(axis=1)
     np.savez(out / "ca_mortar_plan.npz", x=centroids[:, 0], y=centroids[:, 1], stress=recorder.envelope.numpy(),

@@ -102,7 +102,13 @@ def run_one(case, case_dir: str, runner=None, return_files: bool = False, progre
     t0 = time.perf_counter()
     with _RUN_LOCK:
         try:
-            summary = runner(case, case_dir, overwrite=not resume, resume=resume, progress=progress) or {}
+            try:
+                summary = runner(case, case_dir, overwrite=not resume, resume=resume, progress=progress) or {}
+            except ValueError as exc:  # its checkpoint cannot be resumed (another case or layout,
+                if not resume:         # damaged): the sweep runs the case afresh, as a user would
+                    raise
+                (case_dir / "resume_refused.txt").write_text(f"not resumed, run afresh: {exc}\n")
+                summary = runner(case, case_dir, overwrite=True, resume=False, progress=progress) or {}
             status = summary.get("status", "completed")
             error = summary.get("error")
             if status != "completed" and not error:

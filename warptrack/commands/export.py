@@ -62,7 +62,7 @@ def _snapshots(snap_path: Path):
 
     try:
         return load_run_snapshots(snap_path.parent)
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         raise UserError(str(exc)) from None
 
 

@@ -3,8 +3,9 @@
 :class:`SnapshotRecorder` preallocates device buffers of ``capacity`` slots and copies into the next
 slot with kernel launches only (the slot counter lives on the device, see
 :mod:`warptrack.kernels.snapshots`), so recording does not synchronise the step loop and can be
-captured into a CUDA graph. :meth:`SnapshotRecorder.to_numpy` brings everything back once, at the
-end, as :class:`Snapshots`, which saves to and loads from ``.npz``.
+captured into a CUDA graph. :meth:`SnapshotRecorder.to_numpy` brings the slots back (all at the
+end, those recorded since the last one at a run's checkpoints) as :class:`Snapshots`, which saves
+to and loads from ``.npz``; a run directory's snapshot files are read by :func:`load_run_snapshots`.
 
 ``snapshots.npz`` layout (all SI):
 
@@ -245,20 +246,26 @@ class Snapshots:
     @classmethod
     def load(cls, path) -> "Snapshots":
         """Read a file written by :meth:`save`; ValueError naming the file if it is not one."""
+        import zipfile
+        import zlib
+
         with _open_npz(path) as z:
             fmt = str(z["format"]) if "format" in z else "?"
             if fmt != SNAPSHOTS_FORMAT:
                 raise ValueError(f"{path}: not a warptrack snapshots file (format {fmt!r}, expected {SNAPSHOTS_FORMAT!r})")
-            bodies = None
-            if "body_names" in z:
-                bodies = RigidBodyTracks(
-                    names=list(z["body_names"]), origin=z["body_origin"],
-                    displacement=z["body_displacement"], pitch=z["body_pitch"],
+            try:
+                bodies = None
+                if "body_names" in z:
+                    bodies = RigidBodyTracks(
+                        names=list(z["body_names"]), origin=z["body_origin"],
+                        displacement=z["body_displacement"], pitch=z["body_pitch"],
+                    )
+                return cls(
+                    time=z["time"], node_u=z["node_u"],
+                    hex_stress=z["hex_stress"] if "hex_stress" in z else None, bodies=bodies,
                 )
-            return cls(
-                time=z["time"], node_u=z["node_u"],
-                hex_stress=z["hex_stress"] if "hex_stress" in z else None, bodies=bodies,
-            )
+            except (KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # a damaged member
+                raise ValueError(f"{path}: not a readable snapshots file ({type(exc).__name__}: {exc})") from None
 
 
 # -- the snapshots of a run directory ------------------------------------------------------------
@@ -296,17 +303,28 @@ def _open_npz(path):
 
 
 def _merged_parts(path: Path) -> int:
+    """The highest part number snapshots.npz at ``path`` holds (0: none, or no such file)."""
+    if not path.exists():
+        return 0
     with _open_npz(path) as z:
         return int(z["merged_parts"]) if "merged_parts" in z.files else 0
+
+
+def _last_part_number(run_dir: Path) -> int:
+    """The highest part number in ``run_dir``, on disk or held by snapshots.npz; a damaged
+    snapshots.npz counts as holding none (it does not stop a run from writing its own)."""
+    try:
+        merged = _merged_parts(run_dir / RUN_SNAPSHOTS_FILE)
+    except ValueError:
+        merged = 0
+    return max([n for n, _ in snapshot_parts(run_dir)] + [merged])
 
 
 def save_snapshot_part(run_dir, snapshots: Snapshots) -> Path:
     """Write ``snapshots`` as the next part file of ``run_dir`` (numbered after every part there
     and every part snapshots.npz holds); returns its path."""
     run_dir = Path(run_dir)
-    full = run_dir / RUN_SNAPSHOTS_FILE
-    last = max([n for n, _ in snapshot_parts(run_dir)] + [_merged_parts(full) if full.exists() else 0])
-    return snapshots.save(run_dir / f"{PART_PREFIX}{last + 1:04d}{PART_SUFFIX}")
+    return snapshots.save(run_dir / f"{PART_PREFIX}{_last_part_number(run_dir) + 1:04d}{PART_SUFFIX}")
 
 
 def save_run_snapshots(run_dir, snapshots: Snapshots) -> Path:
@@ -314,9 +332,7 @@ def save_run_snapshots(run_dir, snapshots: Snapshots) -> Path:
     files it replaces; returns its path."""
     run_dir = Path(run_dir)
     parts = snapshot_parts(run_dir)
-    full = run_dir / RUN_SNAPSHOTS_FILE
-    last = max([n for n, _ in parts] + [_merged_parts(full) if full.exists() else 0])
-    path = snapshots.save(full, merged_parts=last)
+    path = snapshots.save(run_dir / RUN_SNAPSHOTS_FILE, merged_parts=_last_part_number(run_dir))
     for _, f in parts:
         f.unlink(missing_ok=True)
     return path
@@ -443,8 +459,8 @@ class SnapshotRecorder:
         return max(0, self.recorded_count() - self.capacity)
 
     def to_numpy(self, start: int = 0) -> Snapshots:
-        """Host copies of the recorded slots from slot ``start`` on (one synchronisation; only those
-        slots are copied); later recordings do not change them."""
+        """Host copies of the recorded slots from slot ``start`` on (only those slots are copied;
+        it waits for the device); later recordings do not change them."""
         k = min(self.recorded_count(), self.capacity)
         j = min(max(0, int(start)), k)
         stress = None
