@@ -762,7 +762,9 @@ class ExplicitSolver:
                                  f"got dt = {dt:g} s; use 'cg' or 'direct'")
             from .coupling import host_static_solve
 
-            return host_static_solve(self, state_in, state_out, control, tol=tol, maxiter=maxiter,
+            # the device CG's iteration cap (AMG takes tens to hundreds on the track models)
+            cap = maxiter or min(20 * self.model.node_count, 50_000)
+            return host_static_solve(self, state_in, state_out, control, tol=tol, maxiter=cap,
                                      preconditioner="amg", refine=True)
         model = self.model
         d = model.device
