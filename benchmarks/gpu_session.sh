@@ -31,7 +31,8 @@
 #           and the subgrade surface, three through the body): the timing baseline on the same machine
 #   cpu_threads  bench_step on the device machine's CPU at 100k elements with SolverConfig.cpu_threads
 #           = each of $CPU_THREADS (default "1 2 4 8 16"): how a CPU step scales with host threads
-#   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz (a call returns at most 8 files)
+#   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz and the JSON records and logs as
+#           $OUT/results.tgz (a call returns at most 8 files; done at the end anyway when more are left)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -52,6 +53,12 @@ run_case() {  # run_case LABEL CAP ARGS...: benchmarks/bench_paper.py on cuda:0
     --out $OUT/${label}_cuda0.json "$@" 2>&1 | tail -3
   keep "$label"
 }
+pack_out() {  # a call returns at most 8 files: the kept runs as runs.tgz, the JSON and logs as results.tgz
+  [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs
+  local loose; loose=$(cd $OUT && ls *.json *.log 2>/dev/null)
+  [ -n "$loose" ] && (cd $OUT && tar -czf results.tgz $loose && rm -f $loose)
+  return 0
+}
 for part in ${PARTS:-bench coarse paper tests fine}; do
   [ "$(left)" -gt 10 ] || break
   case $part in
@@ -68,7 +75,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     cpu_threads) timeout "$(cap 120)" python3 benchmarks/bench_step.py --device cpu --sizes 100000 \
              --materials elastic prony --cpu-threads ${CPU_THREADS:-1 2 4 8 16} --steps 20 \
              --out $OUT/step_cpu_threads_devicehost.json 2>&1 | grep -E "elements|rror" ;;
-    pack) [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs ;;
+    pack) pack_out ;;
     paper_atomic) run_case paper_full_atomic 90 --width full --set solver.force_assembly=atomic ;;
     graded) for pr in ${GRADED_PRESETS:-coarse paper fine}; do
            run_case ${pr}_half_graded 150 --preset $pr --width half --set mesh.subgrade_grading=${GRADING:-1.3}
@@ -107,4 +114,6 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     *) echo "unknown part $part" ;;
   esac
 done
+# past the deadline the loop skips "pack": more than 8 files would not all come back
+[ "$(find $OUT -type f | wc -l)" -gt 8 ] && pack_out
 ls -R $OUT | head -60
