@@ -493,8 +493,11 @@ def test_run_killed_outright_keeps_its_snapshots_and_resumes(tmp_path, monkeypat
         main(["run", "--out", str(out), *SMALL, *SNAP, *every_chunk])
     monkeypatch.setattr(ExplicitSolver, "step", step)
     assert not (out / "summary.json").exists() and not (out / "snapshots.npz").exists()
-    step_done = load_checkpoint(out / "checkpoint.npz")[0]
+    step_done, _, history, _ = load_checkpoint(out / "checkpoint.npz")
     assert 0 < step_done < 456
+    with np.load(out / "histories.npz") as h:  # the histories up to the checkpoint, readable
+        np.testing.assert_array_equal(h["data"], history)
+        assert h["data"][-1, list(h["columns"]).index("time")] > 0
     kept = load_run_snapshots(out)
     assert len(snapshot_parts(out)) >= 2  # written at the checkpoints, not at the end
     assert kept.count == step_done // 100 + 1  # steps 0, 100, ... up to the checkpoint

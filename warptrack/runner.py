@@ -189,7 +189,7 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
 #: the files a run writes into its directory (all of them go when ``--overwrite`` replaces it)
 RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz",
              "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
-             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp")
+             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp", "histories.tmp.npz")
 # and the snapshot part files (warptrack.io.snapshots.snapshot_parts); the .tmp files are those a
 # process killed while writing a checkpoint or snapshots leaves (both are written, then renamed)
 
@@ -376,8 +376,9 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
     wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
     after each probe record (snapshots). ``checkpoint_extras(elapsed_s) -> dict`` gives the extras
     each checkpoint carries (:func:`save_checkpoint`), ``elapsed_s`` [s] the loop's wall time so far.
-    ``on_checkpoint()`` is called just before each periodic checkpoint is written (the snapshots
-    recorded since the last one go to disk then, so that a process killed outright keeps them).
+    ``on_checkpoint()`` is called just before each periodic checkpoint is written (the histories
+    so far and the snapshots recorded since the last one go to disk then, so that a process
+    killed outright keeps them readable).
     """
     model = solver.model
     bar = None
@@ -448,10 +449,15 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
             "state": a}
 
 
-def write_histories(out: Path, columns: list[str], rows: np.ndarray) -> None:
-    np.savez(out / "histories.npz", columns=np.array(columns), data=rows)
-    header = ",".join(columns)
-    np.savetxt(out / "histories.csv", rows, delimiter=",", header=header, comments="")
+def write_histories(out: Path, columns: list[str], rows: np.ndarray, csv: bool = True) -> None:
+    """histories.npz (written, then renamed: a kill while writing leaves the previous one) and,
+    with ``csv``, histories.csv."""
+    tmp = out / "histories.tmp.npz"
+    np.savez(tmp, columns=np.array(columns), data=rows)
+    tmp.replace(out / "histories.npz")
+    if csv:
+        header = ",".join(columns)
+        np.savetxt(out / "histories.csv", rows, delimiter=",", header=header, comments="")
 
 
 def write_case(out: Path, case: Case) -> None:
@@ -610,7 +616,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     t_compile = time.perf_counter() - t0
     check(d)
     del c, d
-    snaps, on_record, on_checkpoint = None, None, None
+    snaps, on_record, flush_snapshots = None, None, None
     every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
     if every:
         from .io.snapshots import SnapshotRecorder
@@ -649,7 +655,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
             if n % every == 0:
                 snapshot(state)
 
-        def on_checkpoint():
+        def flush_snapshots():
             from .io.snapshots import save_snapshot_part
 
             data = recorded(flushed[0])
@@ -660,6 +666,16 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
                     echo(f"note: snapshots not written at this checkpoint ({exc}); they stay in memory")
                     return  # the next checkpoint, or the run's end, writes them
                 flushed[0] += data.count
+
+    def on_checkpoint():
+        """What a run killed outright keeps besides its checkpoint: the histories so far (the
+        .npz; the .csv at the end) and the snapshots (:func:`flush_snapshots`)."""
+        try:
+            write_histories(out, recorder.columns, recorder.to_numpy(), csv=False)
+        except OSError as exc:
+            echo(f"note: histories not written at this checkpoint ({exc})")
+        if flush_snapshots is not None:
+            flush_snapshots()
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
