@@ -31,8 +31,8 @@
 #           and the subgrade surface, three through the body): the timing baseline on the same machine
 #   cpu_threads  bench_step on the device machine's CPU at 100k elements with SolverConfig.cpu_threads
 #           = each of $CPU_THREADS (default "1 2 4 8 16"): how a CPU step scales with host threads
-#   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs.tgz and the JSON records and logs as
-#           $OUT/results.tgz (a call returns at most 8 files; done at the end anyway when more are left)
+#   pack    the kept runs ($OUT/runs) as one tarball $OUT/runs<k>.tgz and the JSON records and logs as
+#           $OUT/results<k>.tgz (a call returns at most 8 files; done at the end anyway when more are left)
 #   ncu     Nsight Compute on the element and integrator kernels at 1M elements (elastic, Prony):
 #           the text report under $OUT/ncu_*.txt
 # Results under $OUT.
@@ -53,10 +53,12 @@ run_case() {  # run_case LABEL CAP ARGS...: benchmarks/bench_paper.py on cuda:0
     --out $OUT/${label}_cuda0.json "$@" 2>&1 | tail -3
   keep "$label"
 }
-pack_out() {  # a call returns at most 8 files: the kept runs as runs.tgz, the JSON and logs as results.tgz
-  [ -d $OUT/runs ] && tar -czf $OUT/runs.tgz -C $OUT runs && rm -rf $OUT/runs
-  local loose; loose=$(cd $OUT && ls *.json *.log 2>/dev/null)
-  [ -n "$loose" ] && (cd $OUT && tar -czf results.tgz $loose && rm -f $loose)
+pack_out() {  # a call returns at most 8 files: the kept runs as runs<k>.tgz, the JSON and logs as
+  # results<k>.tgz, k counting the packs (a later pack adds archives, it does not replace them)
+  local k loose; k=$(ls $OUT/results*.tgz $OUT/runs*.tgz 2>/dev/null | wc -l)
+  [ -d $OUT/runs ] && tar -czf $OUT/runs$k.tgz -C $OUT runs && rm -rf $OUT/runs
+  loose=$(cd $OUT && ls *.json *.log 2>/dev/null)
+  [ -n "$loose" ] && (cd $OUT && tar -czf results$k.tgz $loose && rm -f $loose)
   return 0
 }
 for part in ${PARTS:-bench coarse paper tests fine}; do

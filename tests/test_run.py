@@ -172,6 +172,10 @@ def test_refuses_the_files_of_a_run_that_did_not_finish(tmp_path, capsys, left):
     assert main(["run", "--out", str(tmp_path), *SMALL]) == 2
     err = capsys.readouterr().err
     assert "did not finish" in err and left[0] in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+    assert all((tmp_path / name).exists() for name in left)  # refused: nothing touched
+    if "snapshots.npz" in left:  # --resume with nothing to resume: a fresh run, none of them kept
+        assert main(["run", "--out", str(tmp_path), *SMALL, "--resume", "--set", "run.duration_s=0.0002"]) == 0
+        assert not (tmp_path / "snapshots.npz").exists() and (tmp_path / "notes.txt").read_text() == "the user's"
 
 
 def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
@@ -552,9 +556,21 @@ def test_snapshots_that_cannot_be_written_do_not_lose_the_run(tmp_path, monkeypa
     assert kept.count == load_checkpoint(out / "checkpoint.npz")[0] // 100 + 1 == 5  # steps 0 ... 400
     np.testing.assert_array_equal(kept.node_u, straight_snapshots.node_u[:kept.count])
 
+    short = ["--set", "run.duration_s=0.0002", "--set", "run.snapshot_every=20"]
+    import warptrack.io.usd as usd_io
+
+    def usd_fails(*args, **kwargs):
+        raise RuntimeError("Tf error: cannot create layer")
+
+    monkeypatch.setattr(usd_io, "write_usd", usd_fails)  # the USD alone: the snapshots stay
+    out = tmp_path / "usd_fails"
+    assert main(["run", "--out", str(out), *SMALL, *short, "--usd"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["snapshots_error"].startswith("snapshots.usd not written: RuntimeError")
+    assert (out / "snapshots.npz").exists() and summary["status"] == "completed"
+
     monkeypatch.setattr(snapshots_io, "save_run_snapshots", disk_full)
     out = tmp_path / "final_fails"
-    short = ["--set", "run.duration_s=0.0002", "--set", "run.snapshot_every=20"]
     assert main(["run", "--out", str(out), *SMALL, *short]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and "No space left" in summary["snapshots_error"]

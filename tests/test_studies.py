@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from warptrack import cli
-from warptrack.case import dump_toml
+from warptrack.case import ResumeError, dump_toml
 from warptrack.studies import (MAXIMA_KEYS, StudyError, case_id, list_studies, load_study, profile_checks,
                                study_from_dict, trend_checks)
 from warptrack.sweep import run_sweep
@@ -207,7 +207,7 @@ def test_a_checkpoint_that_cannot_be_resumed_runs_the_case_afresh(tmp_path):
 
     def refusing_resume(case, out_dir, *, overwrite=False, resume=False, progress=False):
         if resume:
-            raise ValueError(f"{out_dir}/checkpoint.npz: not a readable checkpoint")
+            raise ResumeError(f"{out_dir}/checkpoint.npz: not a readable checkpoint")
         return fake_run_case(case, out_dir, overwrite=overwrite, resume=resume, progress=progress)
 
     again = run_sweep(study, tmp_path, runner=refusing_resume, progress=False)
@@ -215,6 +215,16 @@ def test_a_checkpoint_that_cannot_be_resumed_runs_the_case_afresh(tmp_path):
     assert _runs(tmp_path)[3:] == [f"{ids[0]} 0"]  # the fresh run
     assert "not a readable checkpoint" in (killed / "resume_refused.txt").read_text()
     assert json.loads((killed / "summary.json").read_text())["status"] == "completed"
+
+    # any other ValueError of a resumed run (one inside its step loop, say) fails the case and
+    # keeps its checkpoint: only a refused resume is run afresh
+    (killed / "summary.json").unlink()
+
+    def failing_resumed_run(case, out_dir, *, overwrite=False, resume=False, progress=False):
+        raise ValueError("non-finite state in the resumed run")
+
+    third = run_sweep(study, tmp_path, runner=failing_resumed_run, progress=False)
+    assert [f.case_id for f in third.failed] == [ids[0]] and (killed / "checkpoint.npz").exists()
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -22,6 +22,11 @@ class CaseError(ValueError):
     """An invalid case: unknown key or a value outside its allowed range."""
 
 
+class ResumeError(ValueError):
+    """A checkpoint that cannot be resumed (another case, another layout, a damaged file): the run
+    it belongs to can only be run again (``--overwrite``)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class Case:
     """Inputs of one vehicle–track run (SI units).

@@ -11,6 +11,7 @@ the step, the node and its set.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import signal
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .case import Case, CaseError, dump_toml
+from .case import Case, CaseError, ResumeError, dump_toml
 from .kernels import probes as k_probes
 
 
@@ -176,9 +177,9 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
                              f"--overwrite to replace it")
         left = run_files_in(out)
         if left:
-            raise ValueError(f"--out {out}: the directory holds files of a run that did not finish "
-                             f"({', '.join(left[:3])}{', ...' if len(left) > 3 else ''}; no summary: killed?); "
-                             f"pass --overwrite to replace them")
+            raise ValueError(f"--out {out}: the directory holds run files ({', '.join(left[:3])}"
+                             f"{', ...' if len(left) > 3 else ''}) and no summary.json: a run that did not "
+                             f"finish (killed?) or files of that name; pass --overwrite to replace them")
     if resume and not overwrite and not (out / "checkpoint.npz").exists() and (out / "summary.json").exists():
         status = json.loads((out / "summary.json").read_text()).get("status")
         raise ValueError(f"--resume {out}: no checkpoint to continue (the run there is {status}); pass "
@@ -525,6 +526,18 @@ def _kept_preload(extras: dict) -> dict | None:
             "u_reference": np.asarray(extras["preload_u_reference"], dtype=np.float64)}
 
 
+@contextlib.contextmanager
+def _refused_resume():
+    """A ValueError inside (the checkpoint, its case or its layout refused) becomes a
+    :class:`~warptrack.case.ResumeError`, which a sweep answers by running the case afresh."""
+    try:
+        yield
+    except ResumeError:
+        raise
+    except ValueError as exc:
+        raise ResumeError(str(exc)) from None
+
+
 def check_device(name: str, key: str = "run.device") -> None:
     """Refuse a device (``key`` names the setting) that this machine does not have, before anything
     is built."""
@@ -548,9 +561,10 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     out = Path(out_dir)
     check_output_dir(out, overwrite, resume)
     resuming = resume and (out / "checkpoint.npz").exists()  # else a resume starts afresh
-    if resuming and (out / "case.toml").exists():
-        check_resumed_case(out, case)
-    ckpt = load_checkpoint(out / "checkpoint.npz") if resuming else None  # unreadable: refused before the build
+    with _refused_resume():
+        if resuming and (out / "case.toml").exists():
+            check_resumed_case(out, case)
+        ckpt = load_checkpoint(out / "checkpoint.npz") if resuming else None  # unreadable: refused before the build
     wp.init()
     check_device(case.device)
     t_start = time.perf_counter()
@@ -578,11 +592,13 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     ca_hexes = model.mesh.hex_set("ca_mortar")
     recorder = Recorder(model, sc.probes, rows_cap, sc.extras, envelope_hexes=ca_hexes)
     start_step = 0
-    kept = _kept_preload(ckpt[3]) if ckpt is not None else None
+    with _refused_resume():
+        kept = _kept_preload(ckpt[3]) if ckpt is not None else None
     t0 = time.perf_counter()
     if kept is not None:  # the checkpoint's state is preloaded already: only the references
         pre, t_preload = kept["info"], kept["seconds"]
-        sc_mod.restore_preload(sc, kept["u_reference"])
+        with _refused_resume():
+            sc_mod.restore_preload(sc, kept["u_reference"])
         echo(f"preload of the first run kept ({t_preload:.1f} s then)")
     else:
         pre = sc_mod.preload(sc, a)
@@ -592,8 +608,9 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     dynamic_before = 0.0
     if ckpt is not None:
         start_step, saved, hist, extras = ckpt
-        a.load_numpy(saved)
-        recorder.restore(hist)
+        with _refused_resume():
+            a.load_numpy(saved)
+            recorder.restore(hist)
         if "energy_json" in extras:  # the balance keeps the first run's baseline
             samples.extend(json.loads(str(extras["energy_json"])))
         dynamic_before = float(extras.get("dynamic_run_s", 0.0))  # the earlier parts' step loops

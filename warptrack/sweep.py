@@ -29,7 +29,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .case import dump_toml
+from .case import ResumeError, dump_toml
 from .studies import Study, StudyCase, is_completed, read_summary, write_report
 
 RETURNED_FILES = ("summary.json", "case.toml", "histories.npz", "histories.csv", "ca_mortar_plan.npz")
@@ -104,8 +104,8 @@ def run_one(case, case_dir: str, runner=None, return_files: bool = False, progre
         try:
             try:
                 summary = runner(case, case_dir, overwrite=not resume, resume=resume, progress=progress) or {}
-            except ValueError as exc:  # its checkpoint cannot be resumed (another case or layout,
-                if not resume:         # damaged): the sweep runs the case afresh, as a user would
+            except ResumeError as exc:  # its checkpoint cannot be resumed (another case or layout,
+                if not resume:          # damaged): the sweep runs the case afresh, as a user would
                     raise
                 (case_dir / "resume_refused.txt").write_text(f"not resumed, run afresh: {exc}\n")
                 summary = runner(case, case_dir, overwrite=True, resume=False, progress=progress) or {}
