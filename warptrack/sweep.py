@@ -10,7 +10,9 @@ Output layout of ``run_sweep(study, DIR)``::
 
 Resumable: a case whose summary.json says "completed" is not run again; an "interrupted" one with a
 checkpoint continues from it (``resume=True``), as does one with a checkpoint and no summary (its
-process was killed outright); any other is run afresh. A case that fails (the
+process was killed outright); any other is run afresh, and so is one whose checkpoint the runner
+refuses to resume (a :class:`~warptrack.case.ResumeError`: another case, another layout, a
+damaged file; ``resume_refused.txt`` in its folder says why). A case that fails (the
 runner returns status "failed" or raises) is reported with its error and the others go on.
 
 The runner is any callable ``runner(case, out_dir, *, overwrite, resume, progress) -> dict`` that
