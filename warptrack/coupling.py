@@ -846,24 +846,17 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
     state_out.set_displacement(u)
     report = {"method": "host" if preconditioner == "jacobi" else "amg"}
     if refine:
-        cg_res, rounds, last = res, 0, math.inf
-        while True:
-            r = (neg_internal(u_dev=state_out.node_u, u_lo=state_out.node_u_lo) + f_ext) * free
-            res = float(np.linalg.norm(r))
-            if not math.isfinite(res):
-                break
-            if res > last:  # the last correction made it worse: take it back
-                u, res, rounds = u_prev, last, rounds - 1
-                state_out.set_displacement(u)
-                break
-            if res <= atol or rounds >= solver_mod.CG_REFINEMENTS or res > 0.5 * last:
-                break
-            last, u_prev = res, u
-            ddu, k, _ = cg(r, solver_mod.CG_REFINEMENT_TOL * res)
-            it += k
-            u = u + ddu
-            state_out.set_displacement(u)
-            rounds += 1
+        def true_residual():
+            return (neg_internal(u_dev=state_out.node_u, u_lo=state_out.node_u_lo) + f_ext) * free
+
+        def correction(r):
+            ddu, k, _ = cg(r, solver_mod.CG_REFINEMENT_TOL * float(np.linalg.norm(r)))
+            return ddu, k
+
+        cg_res = res
+        u, res, rounds, more = solver_mod.refine_displacement(u, state_out.set_displacement, true_residual,
+                                                              correction, atol)
+        it += more
         report.update(refinements=rounds, cg_residual=cg_res)
     state_out.node_v.zero_()
     if model.prony_history_count:

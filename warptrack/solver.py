@@ -399,6 +399,46 @@ CG_REFINEMENTS = 4
 """Most refinement rounds of a CG static solve (:meth:`ExplicitSolver.solve_static`): each solves
 for the correction of the float64 displacement from its true residual."""
 
+def cg_iteration_cap(node_count: int, maxiter: int | None = None) -> int:
+    """The iteration cap of a static CG solve: ``maxiter`` if given, else 20 per node, at most
+    50,000 (the same for the device CG and the host AMG CG of :meth:`ExplicitSolver.solve_static`)."""
+    return maxiter or min(20 * node_count, 50_000)
+
+
+def refine_displacement(u, set_displacement, true_residual, correction, atol: float):
+    """Mixed-precision iterative refinement of a fully relaxed static solution ``u`` [m] (float64,
+    [N, 3]): the rule of :meth:`ExplicitSolver._refine_cg`, shared by the host AMG CG.
+
+    ``set_displacement(u)`` writes u into the state (float32 + remainder), ``true_residual()``
+    evaluates that state's residual [N] with the step's kernels, ``correction(r) -> (du,
+    iterations)`` solves for a correction to :data:`CG_REFINEMENT_TOL` of ``r``. At most
+    :data:`CG_REFINEMENTS` rounds, until the residual is within ``atol`` [N]; a round that does not
+    halve it ends the refinement (the float32 force evaluation's rounding is then the floor), one
+    that made it larger is taken back, and a non-finite residual (a singular model) ends it and
+    is reported. Leaves the state at the returned u; returns (u, residual norm [N], rounds,
+    iterations of the corrections)."""
+    rounds, last, iters = 0, math.inf, 0
+    while True:
+        set_displacement(u)
+        r = true_residual()
+        resid = float(np.linalg.norm(r))
+        if not math.isfinite(resid):  # e.g. a singular model: reported, not refined
+            break
+        if resid > last:  # the last correction made it worse: take it back
+            u, resid = u_prev, last
+            rounds -= 1
+            set_displacement(u)
+            break
+        if resid <= atol or rounds >= CG_REFINEMENTS or resid > 0.5 * last:
+            break
+        last, u_prev = resid, u
+        du, it = correction(r)
+        iters += int(it)
+        u = u + du
+        rounds += 1
+    return u, resid, rounds, iters
+
+
 CG_REFINEMENT_TOL = 1e-3
 """Relative tolerance of each refinement round's CG: it only has to shrink a residual that is
 already small; three orders per round reach the outer tolerance in one or two rounds."""
@@ -762,9 +802,8 @@ class ExplicitSolver:
                                  f"got dt = {dt:g} s; use 'cg' or 'direct'")
             from .coupling import host_static_solve
 
-            # the device CG's iteration cap (AMG takes tens to hundreds on the track models)
-            cap = maxiter or min(20 * self.model.node_count, 50_000)
-            return host_static_solve(self, state_in, state_out, control, tol=tol, maxiter=cap,
+            return host_static_solve(self, state_in, state_out, control, tol=tol,
+                                     maxiter=cg_iteration_cap(self.model.node_count, maxiter),
                                      preconditioner="amg", refine=True)
         model = self.model
         d = model.device
@@ -856,31 +895,20 @@ class ExplicitSolver:
         b_norm = float(np.linalg.norm(rhs))
         f_ext = rhs - self._internal_force_host(s, state_in.node_u, state_in.node_u_lo)
         u_in = state_in.displacement()
-        u64 = u_in + s["du"].numpy().astype(np.float64)
-        rounds, last = 0, math.inf
-        while True:
-            state_out.set_displacement(u64)
-            r = (f_ext + self._internal_force_host(s, state_out.node_u, state_out.node_u_lo)) * free
-            resid = float(np.linalg.norm(r))
-            if not math.isfinite(resid):  # e.g. a singular model: reported, not refined
-                break
-            # stop at the tolerance, after the last round, or when a round no longer halves the
-            # residual (the float32 force evaluation's own rounding floor)
-            if resid > last:  # the last correction made it worse: take it back
-                u64, resid = u_prev, last
-                rounds -= 1
-                state_out.set_displacement(u64)
-                break
-            if resid <= tol * b_norm or rounds >= CG_REFINEMENTS or resid > 0.5 * last:
-                break
-            last, u_prev = resid, u64
+
+        def true_residual():
+            return (f_ext + self._internal_force_host(s, state_out.node_u, state_out.node_u_lo)) * free
+
+        def correction(r):
             s["rhs"].assign(r.astype(np.float32))
             it, _, _ = self._cg_solve(wpl, matvec, s, N, CG_REFINEMENT_TOL, maxiter)
-            iters += int(it)
-            u64 = u64 + s["du"].numpy().astype(np.float64)
-            rounds += 1
+            return s["du"].numpy().astype(np.float64), it
+
+        u64, resid, rounds, more = refine_displacement(u_in + s["du"].numpy().astype(np.float64),
+                                                       state_out.set_displacement, true_residual, correction,
+                                                       tol * b_norm)
         s["du"].assign((u64 - u_in).astype(np.float32))
-        return iters, resid, rounds
+        return iters + more, resid, rounds
 
     def _free_stiffness(self, dt: float):
         """The host-assembled stiffness (:mod:`warptrack.static`) of the step dt [s] restricted to
@@ -918,7 +946,7 @@ class ExplicitSolver:
             ),
         )
         s["du"].zero_()
-        return wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=maxiter or min(20 * N, 50_000), M=Minv,
+        return wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=cg_iteration_cap(N, maxiter), M=Minv,
                       check_every=25, use_cuda_graph=d.is_cuda)
 
     def amg_hierarchy(self):

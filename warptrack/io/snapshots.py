@@ -34,6 +34,7 @@ import warp as wp
 
 from ..kernels import snapshots as k_snapshots
 from ..kernels.hex8 import vec6
+from .results import SNAPSHOTS_FILE
 
 SNAPSHOTS_FORMAT = "warptrack.snapshots/1"
 
@@ -275,7 +276,7 @@ class Snapshots:
 # number it holds (``merged_parts``) and the parts go. A part numbered above it (a killed run's, or
 # one left by a kill between the two steps) comes after snapshots.npz.
 
-RUN_SNAPSHOTS_FILE = "snapshots.npz"
+RUN_SNAPSHOTS_FILE = SNAPSHOTS_FILE
 PART_PREFIX, PART_SUFFIX = "snapshots.part", ".npz"
 
 
