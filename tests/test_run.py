@@ -187,7 +187,12 @@ def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
 
 
 @pytest.mark.parametrize("args,words", [
-    (["--set", "track.no_such_key=1"], ["unknown key", "track.no_such_key"]),
+    (["--set", "track.no_such_key=1"], ["unknown key", "track.no_such_key", "known keys of [track]", "track.slabs"]),
+    # a misspelt key names the nearest known ones; an unknown section lists the sections
+    (["--set", "track.slab_count=5"], ["unknown key", "did you mean track.slabs"]),
+    (["--set", "track.fastener_stifness_kN_per_mm=50"], ["did you mean track.fastener_stiffness_kN_per_mm"]),
+    (["--set", "fastener.stiffness_kN_per_mm=50"], ["no section [fastener]", "did you mean track.fastener_stiffness_kN_per_mm",
+                                                    "geometry, irregularity, mesh, run, solver, track, vehicle"]),
     (["--speed-kmh", "-10"], ["vehicle.speed_kmh", "(0, 540]"]),
     (["--temperature-c", "55"], ["track.temperature_C", "[-20, 40]"]),
     (["--fastener-stiffness-kN-per-mm", "0"], ["track.fastener_stiffness_kN_per_mm", "> 0"]),
@@ -292,6 +297,10 @@ def test_unknown_key_in_case_file(tmp_path):
     f = tmp_path / "case.toml"
     f.write_text("[vehicle]\nspeed_kmh = 250\nmass = 3\n")
     with pytest.raises(CaseError, match="vehicle.mass"):
+        load_case(f)
+    f.write_text("speed_kmh = 250\n")  # a key outside any section
+    with pytest.raises(CaseError, match=r"'speed_kmh' \(top-level entries are sections: geometry, irregularity, mesh, "
+                                        r"run, solver, track, vehicle\)"):
         load_case(f)
 
 

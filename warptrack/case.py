@@ -8,6 +8,7 @@ allowed range.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import asdict, dataclass, field, fields
@@ -370,6 +371,7 @@ GEOMETRY, MESH = _sections()
 
 
 KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS} | set(GEOMETRY.keys) | set(MESH.keys)
+_SECTIONS = sorted({k.split(".", 1)[0] for k in KNOWN_KEYS})
 
 
 def _parse_value(text: str):
@@ -380,19 +382,37 @@ def _parse_value(text: str):
         return text
 
 
+def _unknown_key_message(key: str) -> str:
+    """The error for a key no case has: the nearest known keys, then the known keys of its section
+    (or the sections, when the section itself is unknown)."""
+    section = key.split(".", 1)[0]
+    in_section = sorted(k for k in KNOWN_KEYS if k.split(".", 1)[0] == section)
+    by_name = {}  # the key's name after its section, matched against every section's names
+    for known in sorted(KNOWN_KEYS):
+        by_name.setdefault(known.split(".", 1)[1], []).append(known)
+    names = difflib.get_close_matches(key.split(".", 1)[-1], sorted(by_name), n=2, cutoff=0.6)
+    near = difflib.get_close_matches(key, sorted(KNOWN_KEYS), n=2, cutoff=0.72)  # a misspelt whole key
+    near += [known for name in names for known in by_name[name] if known not in near]
+    near = near[:3]
+    hint = f"did you mean {' or '.join(near)}? " if near else ""
+    if in_section:
+        return f"unknown key '{key}' ({hint}known keys of [{section}]: {', '.join(in_section)})"
+    return f"unknown key '{key}' ({hint}no section [{section}]; the sections are {', '.join(_SECTIONS)})"
+
+
 def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
     """Build a Case from a TOML-like nested dict plus ``{"section.key": value}`` overrides."""
     flat: dict[str, object] = {}
     for section, table in data.items():
         if not isinstance(table, dict):
-            raise CaseError(f"unknown key '{section}' (top-level entries are sections: track, vehicle, "
-                            f"irregularity, run, solver)")
+            raise CaseError(f"unknown key '{section}' (top-level entries are sections: "
+                            f"{', '.join(_SECTIONS)})")
         for key, value in table.items():
             flat[f"{section}.{key}"] = value
     flat.update(overrides or {})
     unknown = sorted(set(flat) - KNOWN_KEYS)
     if unknown:
-        raise CaseError(f"unknown key '{unknown[0]}' (known keys: {', '.join(sorted(KNOWN_KEYS))})")
+        raise CaseError(_unknown_key_message(unknown[0]))
     kwargs = {}
     for sec in (GEOMETRY, MESH):
         values = sec.parse(flat)
