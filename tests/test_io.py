@@ -528,6 +528,9 @@ def test_cli_exports(cpu_run, tmp_path, capsys):
     assert cli.main(["export-usd", str(tmp_path / "missing")]) == 2
     assert cli.main(["export-vtk", str(run), "--every", "0"]) == 2
     assert "error" in capsys.readouterr().err
+    (tmp_path / "not_a_run").mkdir()
+    assert cli.main(["export-vtk", str(tmp_path / "not_a_run")]) == 2
+    assert "is not a run directory of `warptrack run`" in capsys.readouterr().err
 
 
 def test_recording_inside_cuda_graph():

@@ -46,7 +46,8 @@ def _run_files(run_dir: Path, need_snapshots: bool = True):
         raise UserError(f"run directory {run_dir} does not exist")
     model_path = run_dir if run_dir.is_file() else run_dir / results.MODEL_FILE
     if not model_path.exists():
-        raise UserError(f"{model_path} is missing (written by warptrack.io.results.save_model)")
+        raise UserError(f"{model_path} is missing: {run_dir} is not a run directory of `warptrack run` "
+                        f"(which writes {results.MODEL_FILE} into its --out)")
     snap_path = run_dir / results.SNAPSHOTS_FILE
     if need_snapshots and not snap_path.exists() and not snapshot_parts(snap_path.parent):
         raise UserError(f"{snap_path} is missing: the run recorded no snapshots (run it with --usd or "
