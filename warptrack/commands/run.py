@@ -7,19 +7,32 @@ from pathlib import Path
 
 
 def register(sub):
+    from ..case import Case  # its defaults, for the help text
+
     p = sub.add_parser("run", help="run a vehicle-track-subgrade case (default: coarse CPU case)")
     p.add_argument("case_file", nargs="?", default=None, help="case TOML file (sections track, vehicle, "
-                   "irregularity, run, solver)")
-    p.add_argument("--preset", choices=["coarse", "paper", "fine"], default=None)
-    p.add_argument("--speed-kmh", type=float, default=None)
-    p.add_argument("--temperature-c", type=float, default=None)
-    p.add_argument("--fastener-stiffness-kN-per-mm", type=float, default=None, dest="fastener_kN_per_mm")
-    p.add_argument("--irregularity-class", type=int, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--device", default=None, help="cpu | cuda | cuda:0")
+                   "irregularity, run, solver, geometry, mesh); options below override it")
+    p.add_argument("--preset", choices=["coarse", "paper", "fine"], default=None,
+                   help=f"mesh level (track.preset; default {Case.preset}; hexahedra of the half model: "
+                   "coarse 10.7k, the CPU case; paper 56.6k, ~100k at full width as in the paper; fine 397k)")
+    p.add_argument("--speed-kmh", type=float, default=None,
+                   help=f"train speed (vehicle.speed_kmh) in (0, 540] km/h; default {Case.speed * 3.6:g}; "
+                   "the paper: 200-350")
+    p.add_argument("--temperature-c", type=float, default=None,
+                   help="CA mortar temperature (track.temperature_C) in [-20, 40] degC (the paper's Prony "
+                   f"tables at -20, 0, 20, 40, interpolated between them); default {Case.temperature:g}")
+    p.add_argument("--fastener-stiffness-kN-per-mm", type=float, default=None, dest="fastener_kN_per_mm",
+                   help="fastener vertical stiffness (track.fastener_stiffness_kN_per_mm) > 0 kN/mm; "
+                   f"default {Case.fastener_stiffness / 1e6:g}; the paper: 40-60")
+    p.add_argument("--irregularity-class", type=int, default=None,
+                   help="US PSD vertical irregularity class (irregularity.class) 1..6, 0 for a smooth rail; "
+                   f"default {Case.irregularity_class}")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"seed of the irregularity's random phases (irregularity.seed) >= 0; default {Case.seed}")
+    p.add_argument("--device", default=None, help=f"cpu | cuda | cuda:0 (run.device; default {Case.device})")
     p.add_argument("--cpu-threads", type=int, default=None,
-                   help="host threads of a CPU step (solver.cpu_threads; default 1; the same numbers "
-                   "whatever the count)")
+                   help=f"host threads of a CPU step (solver.cpu_threads; default {Case.cpu_threads}; the "
+                   "same numbers whatever the count)")
     p.add_argument("--out", default="warptrack-run", help="output directory")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override any case key (repeatable)")
