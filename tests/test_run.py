@@ -281,6 +281,26 @@ def test_device_option_of_the_other_commands_is_checked(tmp_path, capsys, comman
     assert "--device = 'cuda:99' is not a device on this machine" in err and len(err.strip().splitlines()) == 1
 
 
+def test_every_command_help_renders_and_run_help_states_the_case_defaults(capsys):
+    """``--help`` of every command renders (argparse fails on a help string it cannot format only
+    when the help is printed), and ``run --help`` states the defaults the case really has."""
+    from warptrack.case import Case
+    from warptrack.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for name in sub.choices:
+        with pytest.raises(SystemExit) as stop:
+            main([name, "--help"])
+        assert stop.value.code == 0, name
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    for said in (f"default {Case.speed * 3.6:g};", f"default {Case.temperature:g}", f"default {Case.preset};",
+                 f"default {Case.fastener_stiffness / 1e6:g};", f"default {Case.irregularity_class}"):
+        assert said in text, said
+
+
 def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):
     f = tmp_path / "afile"
     f.write_text("")
