@@ -371,7 +371,7 @@ GEOMETRY, MESH = _sections()
 
 
 KNOWN_KEYS = {f"{s}.{k}" for s, k, *_ in _KEYS} | set(GEOMETRY.keys) | set(MESH.keys)
-_SECTIONS = sorted({k.split(".", 1)[0] for k in KNOWN_KEYS})
+SECTIONS = sorted({k.split(".", 1)[0] for k in KNOWN_KEYS})
 
 
 def _parse_value(text: str):
@@ -397,7 +397,7 @@ def _unknown_key_message(key: str) -> str:
     hint = f"did you mean {' or '.join(near)}? " if near else ""
     if in_section:
         return f"unknown key '{key}' ({hint}known keys of [{section}]: {', '.join(in_section)})"
-    return f"unknown key '{key}' ({hint}no section [{section}]; the sections are {', '.join(_SECTIONS)})"
+    return f"unknown key '{key}' ({hint}no section [{section}]; the sections are {', '.join(SECTIONS)})"
 
 
 def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
@@ -406,7 +406,7 @@ def case_from_dict(data: dict, overrides: dict | None = None) -> Case:
     for section, table in data.items():
         if not isinstance(table, dict):
             raise CaseError(f"unknown key '{section}' (top-level entries are sections: "
-                            f"{', '.join(_SECTIONS)})")
+                            f"{', '.join(SECTIONS)})")
         for key, value in table.items():
             flat[f"{section}.{key}"] = value
     flat.update(overrides or {})

@@ -7,11 +7,11 @@ from pathlib import Path
 
 
 def register(sub):
-    from ..case import Case  # its defaults, for the help text
+    from ..case import SECTIONS, Case  # its sections and defaults, for the help text
 
     p = sub.add_parser("run", help="run a vehicle-track-subgrade case (default: coarse CPU case)")
-    p.add_argument("case_file", nargs="?", default=None, help="case TOML file (sections track, vehicle, "
-                   "irregularity, run, solver, geometry, mesh); options below override it")
+    p.add_argument("case_file", nargs="?", default=None,
+                   help=f"case TOML file (sections {', '.join(SECTIONS)}); options below override it")
     p.add_argument("--preset", choices=["coarse", "paper", "fine"], default=None,
                    help=f"mesh level (track.preset; default {Case.preset}; hexahedra of the half model: "
                    "coarse 10.7k, the CPU case; paper 56.6k, ~100k at full width as in the paper; fine 397k)")
