@@ -186,6 +186,30 @@ def test_run_snapshot_parts_join_and_a_finished_file_supersedes_them(cpu_run, tm
         load_run_snapshots(tmp_path)
 
 
+def test_archives_that_are_not_archives_are_named(tmp_path):
+    """A damaged model.npz, snapshots file or checkpoint (truncated, text, a single .npy array) is
+    one ValueError naming the file and what it should be, not numpy's or zipfile's error; a missing
+    file stays FileNotFoundError."""
+    from warptrack.io.results import load_model
+    from warptrack.io.snapshots import Snapshots
+    from warptrack.runner import load_checkpoint
+
+    text, single = tmp_path / "text.npz", tmp_path / "single.npz"
+    text.write_bytes(b"not an archive")
+    with open(single, "wb") as f:
+        np.save(f, np.zeros(3))
+    for load, what in ((load_model, "model file"), (Snapshots.load, "snapshots file"),
+                       (load_checkpoint, "checkpoint")):
+        with pytest.raises(ValueError, match=f"text.npz: not a readable {what} "):
+            load(text)
+        with pytest.raises(ValueError, match=rf"single.npz: not a {what} \(a single array"):
+            load(single)
+    with pytest.raises(ValueError, match="--overwrite"):  # a checkpoint's error says how to go on
+        load_checkpoint(text)
+    with pytest.raises(FileNotFoundError):
+        Snapshots.load(tmp_path / "missing.npz")
+
+
 def test_von_mises_identities():
     rng = np.random.default_rng(7)
     s = rng.normal(size=(50, 6)) * 1e6

@@ -193,6 +193,9 @@ def test_rerun_runs_only_the_missing_cases(tmp_path):
     summary = json.loads((tmp_path / "sweep_summary.json").read_text())
     assert summary["completed"] == 3 and summary["failed"] == []
     assert [c["ran_now"] for c in summary["cases"]] == [True, True, True]
+    (tmp_path / "a_file").write_text("x")  # --out naming a file: refused before any case, as by run
+    with pytest.raises(ValueError, match="a_file: not a directory"):
+        run_sweep(study, tmp_path / "a_file", runner=fake_run_case, progress=False)
 
 
 def test_a_checkpoint_that_cannot_be_resumed_runs_the_case_afresh(tmp_path):

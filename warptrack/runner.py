@@ -24,6 +24,7 @@ import numpy as np
 import warp as wp
 
 from .case import Case, CaseError, ResumeError, dump_toml
+from .io.npz import open_npz
 from .kernels import probes as k_probes
 
 
@@ -162,10 +163,15 @@ class Recorder:
         self.count.assign(np.array([len(rows)], dtype=np.int32))
 
 
-def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
-    """Refuse to write into a directory holding another run unless told to."""
+def refuse_file_as_out_dir(out: Path) -> None:
+    """ValueError if ``--out`` names an existing file (a run or a sweep writes a directory there)."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: not a directory (a file of that name exists)")
+
+
+def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
+    """Refuse to write into a directory holding another run unless told to."""
+    refuse_file_as_out_dir(out)
     if out.exists() and (out / "summary.json").exists() and not (overwrite or resume):
         raise ValueError(f"--out {out}: the directory holds another run (summary.json); pass --overwrite "
                          f"to replace it or --resume to continue it")
@@ -262,16 +268,7 @@ def save_checkpoint(path: Path, step: int, state, history: np.ndarray, extras: d
 def load_checkpoint(path: Path):
     """(step, state arrays, probe history, extras) of a checkpoint written by :func:`save_checkpoint`;
     a checkpoint of another state layout is refused."""
-    import zipfile
-
-    try:
-        f = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a readable checkpoint ({exc}); pass --overwrite to start the run "
-                         "again") from None
-    if not isinstance(f, np.lib.npyio.NpzFile):
-        raise ValueError(f"{path}: not a checkpoint (a single array, not an archive); pass --overwrite to "
-                         "start the run again")
+    f = open_npz(path, "checkpoint", "; pass --overwrite to start the run again")
     with f:
         fmt = int(f["format"]) if "format" in f.files else 1
         if fmt != CHECKPOINT_FORMAT:

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .case import ResumeError, dump_toml
+from .runner import refuse_file_as_out_dir
 from .studies import Study, StudyCase, is_completed, read_summary, write_report
 
 RETURNED_FILES = ("summary.json", "case.toml", "histories.npz", "histories.csv", "ca_mortar_plan.npz")
@@ -272,8 +273,7 @@ def run_sweep(study: Study, out_dir, *, overrides: dict | None = None, workers: 
     out_dir = Path(out_dir).resolve()
     cases = study.cases(overrides)
     cases_dir = out_dir / "cases"
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"--out {out_dir}: not a directory (a file of that name exists)")
+    refuse_file_as_out_dir(out_dir)
     cases_dir.mkdir(parents=True, exist_ok=True)
     _write_study_file(study, overrides, out_dir)
 

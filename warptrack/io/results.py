@@ -50,6 +50,7 @@ import numpy as np
 
 from ..materials import Material
 from ..mesh import HEX_FACES, Mesh, face_area_vectors
+from .npz import open_npz
 
 MODEL_FILE = "model.npz"
 SNAPSHOTS_FILE = "snapshots.npz"
@@ -244,7 +245,7 @@ def _open(path):
         path = path / MODEL_FILE
     if not path.exists():
         raise FileNotFoundError(f"no model file {path}")
-    z = np.load(path, allow_pickle=False)
+    z = open_npz(path, "model file")
     fmt = str(z["format"]) if "format" in z else "?"
     if fmt != MODEL_FORMAT:
         z.close()

@@ -34,6 +34,7 @@ import warp as wp
 
 from ..kernels import snapshots as k_snapshots
 from ..kernels.hex8 import vec6
+from .npz import open_npz
 from .results import SNAPSHOTS_FILE
 
 SNAPSHOTS_FORMAT = "warptrack.snapshots/1"
@@ -250,7 +251,7 @@ class Snapshots:
         import zipfile
         import zlib
 
-        with _open_npz(path) as z:
+        with open_npz(path, "snapshots file") as z:
             fmt = str(z["format"]) if "format" in z else "?"
             if fmt != SNAPSHOTS_FORMAT:
                 raise ValueError(f"{path}: not a warptrack snapshots file (format {fmt!r}, expected {SNAPSHOTS_FORMAT!r})")
@@ -290,24 +291,11 @@ def snapshot_parts(run_dir) -> list[tuple[int, Path]]:
     return sorted(parts)
 
 
-def _open_npz(path):
-    """``np.load`` of an ``.npz`` archive; ValueError naming the file if it is not a readable one."""
-    import zipfile
-
-    try:
-        z = np.load(Path(path), allow_pickle=False)
-    except (ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a readable snapshots file ({exc})") from None
-    if not isinstance(z, np.lib.npyio.NpzFile):
-        raise ValueError(f"{path}: not a snapshots file (a single array, not an archive)")
-    return z
-
-
 def _merged_parts(path: Path) -> int:
     """The highest part number snapshots.npz at ``path`` holds (0: none, or no such file)."""
     if not path.exists():
         return 0
-    with _open_npz(path) as z:
+    with open_npz(path, "snapshots file") as z:
         return int(z["merged_parts"]) if "merged_parts" in z.files else 0
 
 
