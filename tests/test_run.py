@@ -299,6 +299,16 @@ def test_every_command_help_renders_and_run_help_states_the_case_defaults(capsys
     for said in (f"default {Case.speed * 3.6:g};", f"default {Case.temperature:g}", f"default {Case.preset};",
                  f"default {Case.fastener_stiffness / 1e6:g};", f"default {Case.irregularity_class}"):
         assert said in text, said
+    # the preset sizes are typed into the help (counting them there would mesh at every start):
+    # they must be the presets' half-model counts, to the figures shown
+    from warptrack.track.model import TrackOptions, track_hex_count
+
+    for preset in ("coarse", "paper", "fine"):
+        n = track_hex_count(preset=preset, options=TrackOptions(half_model=True))
+        shown = f"{n / 1e3:.1f}k" if n < 1e5 else f"{n / 1e3:.0f}k"
+        assert f"{preset} {shown}" in text, (preset, n)
+    full = track_hex_count(preset="paper", options=TrackOptions(half_model=False))
+    assert f"{full / 1e3:.0f}k at full width" in text, full
 
 
 def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):

@@ -14,7 +14,7 @@ def register(sub):
                    help=f"case TOML file (sections {', '.join(SECTIONS)}); options below override it")
     p.add_argument("--preset", choices=["coarse", "paper", "fine"], default=None,
                    help=f"mesh level (track.preset; default {Case.preset}; hexahedra of the half model: "
-                   "coarse 10.7k, the CPU case; paper 56.6k, ~100k at full width as in the paper; fine 397k)")
+                   "coarse 10.7k, the CPU case; paper 56.6k, 113k at full width, about the paper's 100k; fine 397k)")
     p.add_argument("--speed-kmh", type=float, default=None,
                    help=f"train speed (vehicle.speed_kmh) in (0, 540] km/h; default {Case.speed * 3.6:g}; "
                    "the paper: 200-350")
