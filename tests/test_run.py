@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warptrack.case import CaseError, load_case
+from warptrack.case import Case, CaseError, load_case
 from warptrack.cli import main
-from warptrack.runner import Recorder, ProbeSet, load_checkpoint, run_loop, save_checkpoint
+from warptrack.runner import ENERGY_SAMPLES, Recorder, ProbeSet, energy_interval, load_checkpoint, run_loop, save_checkpoint
 from warptrack.scenario import SUMMARY_KEYS
 
 SMALL = ["--set", "track.slabs=3", "--set", "run.duration_s=0.002", "--quiet"]
@@ -48,6 +48,17 @@ def test_run_writes_the_run_directory(run_dir):
     assert header == cols
     for name in ("case.toml", "model.npz", "ca_mortar_plan.npz", "figure10_histories.png", "figure11_table8.png"):
         assert (run_dir / name).exists(), name
+    # the energy accounts at fixed steps: the baseline (the compile step's state), then one sample
+    # every energy_interval steps and the last step's
+    energy = np.genfromtxt(run_dir / "energy.csv", delimiter=",", names=True)
+    every = energy_interval(s["steps"], Case.record_every)
+    assert len(energy) == s["energy"]["samples"] == 1 + math.ceil(s["steps"] / every) <= 2 + ENERGY_SAMPLES
+    dt32 = float(np.float32(s["dt_s"]))  # the device time is a float64 sum of the float32 dt
+    np.testing.assert_allclose(energy["time_s"][1:-1], every * dt32 * np.arange(1, len(energy) - 1),
+                               rtol=1e-12)  # float64 summation round-off over ~1e3 steps
+    assert energy["time_s"][-1] == pytest.approx(s["steps"] * dt32, rel=1e-12)
+    assert energy["strain"][-1] == s["energy"]["final"]["strain"]
+    assert {"kinetic", "hourglass", "external_work", "balance"} <= set(energy.dtype.names)
 
 
 def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
@@ -455,8 +466,10 @@ def test_resumed_run_keeps_the_preload_and_the_energy_baseline(run_dir, tmp_path
         assert resumed[k] == straight[k], k
     assert resumed["preload_solves"] == straight["preload_solves"]
     assert resumed["preload_wheel_loads_kN"] == straight["preload_wheel_loads_kN"]
-    assert resumed["energy"]["initial"] == straight["energy"]["initial"]
-    assert resumed["energy"]["final"] == straight["energy"]["final"]
+    # the energy samples are taken at fixed steps, so the whole report (its maxima over the
+    # samples too) and energy.csv are the uninterrupted run's
+    assert resumed["energy"] == straight["energy"]
+    assert (out / "energy.csv").read_text() == (run_dir / "energy.csv").read_text()
     assert not (out / "checkpoint.npz").exists()
 
 
@@ -734,6 +747,38 @@ def test_cuda_graph_chunks_match_eager_launches(device, tmp_path, record_every):
     (u0, h0), (u1, h1) = out
     np.testing.assert_array_equal(u1, u0)
     np.testing.assert_array_equal(h1, h0)
+
+
+def test_energy_samples_do_not_depend_on_the_wall_clock(tmp_path, monkeypatch):
+    """The recorded energy samples are taken after fixed steps (``energy_every``), not at the
+    once-a-second health checks: a machine ten times slower (here a clock that runs 2 s per
+    reading, a health check after every chunk) records the same samples, bit for bit (a CPU run
+    is deterministic), so the summary's energy ratios depend on the case only."""
+    from warptrack import runner
+    from warptrack.model import Control
+
+    model, solver = _small_model()
+    dt = solver.stable_dt()
+    runs = []
+    for slow in (False, True):
+        if slow:
+            clock = [0.0]
+
+            def two_seconds_a_reading():
+                clock[0] += 2.0
+                return clock[0]
+
+            monkeypatch.setattr(runner.time, "perf_counter", two_seconds_a_reading)
+        check, samples = runner._energy_sampler(solver)
+        a, b = model.state(), model.state()
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+        check(a, record=False)  # no samples yet: recorded as the baseline
+        r = run_loop(solver, Control(), a, b, dt, 200, Recorder(model, ProbeSet(), 30), 10, tmp_path, 0.0,
+                     progress=False, energy_check=check, energy_every=50)
+        assert r["status"] == "completed"
+        runs.append(samples)
+    assert [e["time_s"] for e in runs[0]] == [0.0] + [50 * k * float(np.float32(dt)) for k in (1, 2, 3, 4)]
+    assert runs[1] == runs[0]
 
 
 def test_non_finite_state_stops_the_run_naming_the_node(tmp_path):

@@ -194,9 +194,9 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
 
 
 #: the files a run writes into its directory (all of them go when ``--overwrite`` replaces it)
-RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz",
+RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz", "energy.csv",
              "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
-             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp", "histories.tmp.npz")
+             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp", "histories.tmp.npz", "energy.tmp.csv")
 # and the snapshot part files (warptrack.io.snapshots.snapshot_parts); the .tmp files are those a
 # process killed while writing a checkpoint or snapshots leaves (both are written, then renamed)
 
@@ -364,14 +364,16 @@ class ChunkRunner:
 def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder: Recorder,
              record_every: int, out: Path, checkpoint_every: float, start_step: int = 0,
              progress: bool = True, energy_check=None, on_record=None, graph: bool = True,
-             checkpoint_extras=None, on_checkpoint=None) -> dict:
+             checkpoint_extras=None, on_checkpoint=None, energy_every: int = 0) -> dict:
     """Step ``steps`` times from ``start_step``; returns {status, steps_done, wall_s, final state}.
 
     Steps go in chunks of ``record_every``, each followed by a probe record (:class:`ChunkRunner`;
     with ``graph`` on a CUDA device a chunk is one captured CUDA graph).
 
-    ``energy_check(state) -> str | None`` is called at each health check (about once a second of
-    wall time); a returned message stops the run as a runaway. ``on_record(state, step)`` is called
+    ``energy_check(state, record) -> str | None`` is called at each health check (about once a
+    second of wall time) with ``record`` False, and after every ``energy_every`` steps (counted
+    from step 0; 0: never) and the last with ``record`` True: the sampled accounts then depend on
+    the case, not on the machine's speed. A returned message stops the run as a runaway. ``on_record(state, step)`` is called
     after each probe record (snapshots). ``checkpoint_extras(elapsed_s) -> dict`` gives the extras
     each checkpoint carries (:func:`save_checkpoint`), ``elapsed_s`` [s] the loop's wall time so far.
     ``on_checkpoint()`` is called just before each periodic checkpoint is written (the histories
@@ -411,14 +413,15 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
                 if bar is not None:
                     bar.update(chunk)
                     bar.set_postfix_str(f"t = {n * dt:.4f} s", refresh=False)
-                if now - t_check > 1.0 or n >= steps:
+                sample = energy_every > 0 and (n % energy_every == 0 or n >= steps)
+                if now - t_check > 1.0 or n >= steps or sample:
                     t_check = now
                     bad = first_bad_node(model, a)
                     if bad >= 0:
                         raise RunError(f"non-finite displacement at step {n} (t = {n * dt:.6g} s), node {bad} "
                                        f"in set(s) {node_set_of(model, bad)}")
                     if energy_check is not None:
-                        msg = energy_check(a)
+                        msg = energy_check(a, sample)
                         if msg:
                             raise RunError(f"runaway energy at step {n} (t = {n * dt:.6g} s): {msg}")
                 if checkpoint_every > 0 and now - t_ckpt > checkpoint_every:
@@ -445,6 +448,19 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
             error += f" inside a chunk after step {n}: not checkpointed (the last periodic checkpoint stays)"
     return {"status": status, "error": error, "steps_done": n, "wall_s": time.perf_counter() - t_wall0,
             "state": a}
+
+
+def write_energy_history(out: Path, samples: list[dict]) -> None:
+    """energy.csv: the sampled energy accounts, one row per sample (:func:`_energy_sampler`):
+    ``time_s`` [s] and the accounts of :meth:`ExplicitSolver.energies` [J] (totals since the
+    start of the run, the preloaded state's included; ``balance`` 0 for a perfect integration)."""
+    if not samples:
+        return
+    columns = list(dict.fromkeys(k for e in samples for k in e))  # a resumed old checkpoint's lack time_s
+    rows = np.array([[float(e.get(k, math.nan)) for k in columns] for e in samples])
+    tmp = out / "energy.tmp.csv"
+    np.savetxt(tmp, rows, delimiter=",", header=",".join(columns), comments="")
+    tmp.replace(out / "energy.csv")
 
 
 def write_histories(out: Path, columns: list[str], rows: np.ndarray, csv: bool = True) -> None:
@@ -476,13 +492,26 @@ def write_summary(out: Path, summary: dict) -> None:
          for k, v in summary.items()}, indent=2, default=str))
 
 
+#: energy samples of a run: one after every :func:`energy_interval` steps
+ENERGY_SAMPLES = 100
+
+
+def energy_interval(steps: int, record_every: int) -> int:
+    """Steps between the energy samples of a run of ``steps`` steps: the multiple of
+    ``record_every`` that gives at most :data:`ENERGY_SAMPLES` samples (and the last step's)."""
+    return record_every * max(1, math.ceil(steps / (ENERGY_SAMPLES * record_every)))
+
+
 def _energy_sampler(solver):
-    """Energy health check and record: returns (check(state) -> message | None, samples list)."""
+    """Energy health check and record: returns (check(state, record=True) -> message | None,
+    samples list). A recorded sample is the account (:meth:`ExplicitSolver.energies` [J]) with
+    its state's time ``time_s`` [s]; the first recorded one is the balance's baseline."""
     samples = []
 
-    def check(state):
+    def check(state, record=True):
         e = solver.energies(state)
-        samples.append(e)
+        if record or not samples:
+            samples.append({"time_s": float(state.time.numpy()[0]), **e})
         if not all(math.isfinite(v) for v in e.values()):
             return "non-finite energy " + ", ".join(k for k, v in e.items() if not math.isfinite(v))
         base = samples[0]
@@ -499,6 +528,7 @@ def energy_report(samples: list[dict]) -> dict:
     preloaded state's: ``initial``; ``final`` the last sample) [J]."""
     if len(samples) < 2:
         return {}
+    samples = [{k: v for k, v in e.items() if k != "time_s"} for e in samples]
     base = samples[0]
     d = [{k: v - base[k] for k, v in e.items()} for e in samples]
     internal = max(max(abs(x["strain"]) for x in d), 1e-30)
@@ -628,7 +658,7 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     sc.solver.step(c, d, sc.control, sc.dt)
     wp.synchronize_device(model.device)
     t_compile = time.perf_counter() - t0
-    check(d)
+    check(d, record=False)  # recorded only as a first run's baseline (a resume has its samples)
     del c, d
     snaps, on_record, flush_snapshots = None, None, None
     every = case.snapshot_every or (max(1, sc.steps // 200) if case.usd else 0)
@@ -693,9 +723,11 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
 
     loop = run_loop(sc.solver, sc.control, a, b, sc.dt, sc.steps, recorder, case.record_every, out,
                     case.checkpoint_every, start_step, progress, energy_check=check, on_record=on_record,
-                    graph=case.cuda_graph, checkpoint_extras=checkpoint_extras, on_checkpoint=on_checkpoint)
+                    graph=case.cuda_graph, checkpoint_extras=checkpoint_extras, on_checkpoint=on_checkpoint,
+                    energy_every=energy_interval(sc.steps, case.record_every))
     rows = recorder.to_numpy()
     write_histories(out, recorder.columns, rows)  # before the snapshots, whose writing may fail
+    write_energy_history(out, samples)
     snapshots_error = None
     if snaps is not None:
         from .io import snapshots as snapshots_io
