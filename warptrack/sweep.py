@@ -35,8 +35,8 @@ from .case import ResumeError, dump_toml
 from .runner import refuse_file_as_out_dir
 from .studies import Study, StudyCase, is_completed, read_summary, write_report
 
-RETURNED_FILES = ("summary.json", "case.toml", "histories.npz", "histories.csv", "ca_mortar_plan.npz")
-"""Files of a case folder a cluster worker sends back (small: maxima, histories, the plan view)."""
+RETURNED_FILES = ("summary.json", "case.toml", "histories.npz", "histories.csv", "energy.csv", "ca_mortar_plan.npz")
+"""Files of a case folder a cluster worker sends back (small: maxima, histories, energies, the plan view)."""
 
 RETURNED_FILE_LIMIT_BYTES = 64 * 1024 * 1024
 """A file larger than this is not sent back from a cluster worker (it stays on the worker)."""
