@@ -46,7 +46,8 @@ def test_run_writes_the_run_directory(run_dir):
     assert data["data"].shape[1] == len(cols) and np.all(np.isfinite(data["data"]))
     header = (run_dir / "histories.csv").read_text().splitlines()[0].split(",")
     assert header == cols
-    for name in ("case.toml", "model.npz", "ca_mortar_plan.npz", "figure10_histories.png", "figure11_table8.png"):
+    for name in ("case.toml", "model.npz", "ca_mortar_plan.npz", "figure10_histories.png", "figure11_table8.png",
+                 "energy.png"):
         assert (run_dir / name).exists(), name
     # the energy accounts at fixed steps: the baseline (the compile step's state), then one sample
     # every energy_interval steps and the last step's

@@ -71,3 +71,35 @@ def plot_run(out, columns, rows, summary, u_ref, sc) -> None:
     fig.tight_layout()
     fig.savefig(out / "figure11_table8.png", dpi=120)
     plt.close(fig)
+
+
+def plot_energy(out, samples: list[dict]) -> None:
+    """energy.png: the energy accounts of a run (``energy.csv``'s samples, totals of track and
+    vehicle) as changes since the baseline (the preloaded state) against time, as ABAQUS's ALLKE,
+    ALLSE, ALLAE, ALLVD+ALLCD and ALLWK, and the balance (ETOTAL), whose smallness against the
+    work is the integration's check."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if len(samples) < 2:
+        return
+    t = np.array([e.get("time_s", math.nan) for e in samples])
+
+    def change(names):
+        return np.array([sum(e.get(k, 0.0) - samples[0].get(k, 0.0) for k in names) for e in samples])
+
+    dissipated = [k for k in samples[0] if k.startswith("dissipated_")]
+    curves = [("kinetic", ["kinetic"]), ("strain", ["strain"]), ("hourglass", ["hourglass"]),
+              ("dissipated", dissipated), ("external work", ["external_work"]), ("balance", ["balance"])]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for label, names in curves:
+        ax.plot(t, change(names), lw=1.0, ls="--" if label == "balance" else "-", label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("change since the preloaded state [J]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(out) / "energy.png", dpi=120)
+    plt.close(fig)

@@ -196,7 +196,7 @@ def check_output_dir(out: Path, overwrite: bool, resume: bool) -> None:
 #: the files a run writes into its directory (all of them go when ``--overwrite`` replaces it)
 RUN_FILES = ("summary.json", "checkpoint.npz", "case.toml", "model.npz", "histories.csv", "histories.npz", "energy.csv",
              "ca_mortar_plan.npz", "snapshots.npz", "snapshots.usd", "figure10_histories.png",
-             "figure11_table8.png", "checkpoint.tmp.npz", "snapshots.npz.tmp", "histories.tmp.npz", "energy.tmp.csv")
+             "figure11_table8.png", "energy.png", "checkpoint.tmp.npz", "snapshots.npz.tmp", "histories.tmp.npz", "energy.tmp.csv")
 # and the snapshot part files (warptrack.io.snapshots.snapshot_parts); the .tmp files are those a
 # process killed while writing a checkpoint or snapshots leaves (both are written, then renamed)
 
@@ -791,9 +791,10 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
     if loop["status"] == "completed":
         (out / "checkpoint.npz").unlink(missing_ok=True)
     try:
-        from .plots import plot_run
+        from .plots import plot_energy, plot_run
 
         plot_run(out, recorder.columns, rows, summary, u_ref, sc)
+        plot_energy(out, samples)
     except Exception as exc:  # a plot failure must not lose the run
         echo(f"note: plots not written ({exc})")
     return summary
