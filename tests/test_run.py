@@ -294,13 +294,18 @@ def test_device_option_of_the_other_commands_is_checked(tmp_path, capsys, comman
 
 
 def test_every_command_help_renders_and_run_help_states_the_case_defaults(capsys):
-    """``--help`` of every command renders (argparse fails on a help string it cannot format only
-    when the help is printed), and ``run --help`` states the defaults the case really has."""
+    """``--help`` of every command that ``warptrack --help`` lists renders (argparse fails on a help
+    string it cannot format only when the help is printed), and ``run --help`` states the defaults
+    the case really has."""
     from warptrack.case import Case
-    from warptrack.cli import build_parser
 
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
-    for name in sub.choices:
+    assert main([]) == 0  # no command: the top-level help
+    top = capsys.readouterr().out.splitlines()
+    # argparse lists each command on its own line, indented four spaces under "COMMAND"
+    names = [line.split()[0] for line in top[top.index("  COMMAND") + 1:]
+             if line.startswith("    ") and not line.startswith("     ")]
+    assert {"run", "sweep", "verify", "creep", "export-usd"} <= set(names), names
+    for name in names:
         with pytest.raises(SystemExit) as stop:
             main([name, "--help"])
         assert stop.value.code == 0, name
