@@ -328,6 +328,21 @@ def test_every_command_help_renders_and_run_help_states_the_case_defaults(capsys
     assert f"{full / 1e3:.0f}k at full width" in text, full
 
 
+def test_a_preload_that_did_not_converge_is_refused(tmp_path, capsys, monkeypatch):
+    """A preload CG that stops at its iteration cap leaves the track out of equilibrium: the run
+    refuses it, naming the solve, its residual and the setting to change, before any step (a
+    contract check, no reference). The cap is cut to 3 iterations; the Jacobi host CG of this
+    3-slab track needs thousands (``coupling.AMG_MIN_DOFS``' note), so it cannot converge."""
+    import warptrack.solver as solver_mod
+
+    monkeypatch.setattr(solver_mod, "cg_iteration_cap", lambda node_count, maxiter=None: 3)
+    assert main(["run", "--out", str(tmp_path), *SMALL, "--set", "run.preload_method=host"]) == 2
+    err = capsys.readouterr().err
+    assert "preload: static solve 1 of 2 (host) did not converge" in err and "after 3 iterations" in err, err
+    assert "run.preload_method" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "summary.json").exists()  # no dynamic run started
+
+
 def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):
     f = tmp_path / "afile"
     f.write_text("")

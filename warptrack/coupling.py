@@ -815,7 +815,7 @@ def host_static_solve(solver, state_in, state_out, control, node_loads=None, *, 
             return z_flat.reshape(N, 3)
     else:
         raise ValueError(f"host_static_solve: preconditioner must be 'jacobi' or 'amg', got {preconditioner!r}")
-    maxiter = maxiter or 20 * N
+    maxiter = solver_mod.cg_iteration_cap(N, maxiter)
 
     def cg(r, atol):
         """Preconditioned CG for K du = r (r is overwritten); returns (du, iterations, the
