@@ -401,7 +401,9 @@ for the correction of the float64 displacement from its true residual."""
 
 def cg_iteration_cap(node_count: int, maxiter: int | None = None) -> int:
     """The iteration cap of a static CG solve: ``maxiter`` if given, else 20 per node, at most
-    50,000 (the same for the device CG and the host AMG CG of :meth:`ExplicitSolver.solve_static`)."""
+    50,000 (the same for the device CG and the host CG, Jacobi or AMG, of
+    :func:`~warptrack.coupling.host_static_solve`); a preload solve that stops there is refused
+    (:func:`~warptrack.scenario.check_preload_solves`)."""
     return maxiter or min(20 * node_count, 50_000)
 
 
