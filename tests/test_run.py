@@ -330,15 +330,26 @@ def test_every_command_help_renders_and_run_help_states_the_case_defaults(capsys
 
 def test_a_preload_that_did_not_converge_is_refused(tmp_path, capsys, monkeypatch):
     """A preload CG that stops at its iteration cap leaves the track out of equilibrium: the run
-    refuses it, naming the solve, its residual and the setting to change, before any step (a
-    contract check, no reference). The cap is cut to 3 iterations; the Jacobi host CG of this
-    3-slab track needs thousands (``coupling.AMG_MIN_DOFS``' note), so it cannot converge."""
+    refuses it at the first such solve (the wheel-load solve after it is not started), naming
+    the solve, its residual and the setting to change, before any step (a contract check, no
+    reference). The cap is cut to 3 iterations; the Jacobi host CG of this 3-slab track needs
+    thousands (``coupling.AMG_MIN_DOFS``' note), so it cannot converge."""
+    import warptrack.coupling as coupling_mod
     import warptrack.solver as solver_mod
 
     monkeypatch.setattr(solver_mod, "cg_iteration_cap", lambda node_count, maxiter=None: 3)
+    solves = []
+    host_solve = coupling_mod.host_static_solve
+
+    def counted(*args, **kwargs):
+        solves.append(1)
+        return host_solve(*args, **kwargs)
+
+    monkeypatch.setattr(coupling_mod, "host_static_solve", counted)
     assert main(["run", "--out", str(tmp_path), *SMALL, "--set", "run.preload_method=host"]) == 2
     err = capsys.readouterr().err
-    assert "preload: static solve 1 of 2 (host) did not converge" in err and "after 3 iterations" in err, err
+    assert "preload: static solve of the self-weight (host) did not converge" in err, err
+    assert "after 3 iterations" in err and len(solves) == 1, (err, solves)
     assert "run.preload_method" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "summary.json").exists()  # no dynamic run started
 

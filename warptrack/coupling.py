@@ -586,7 +586,7 @@ class VehicleCoupling:
         return z + self.irregularity_at(xs)
 
     def preload(self, solver, state, control, *, tol: float = 1e-7, max_iterations: int = 6,
-                load_rtol: float = 1e-9, static_method: str = "auto") -> dict:
+                load_rtol: float = 1e-9, static_method: str = "auto", on_solve=None) -> dict:
         """Gravity preload: the track under its self-weight and the standing vehicle, in static
         equilibrium, written into ``state`` (at rest; vehicle DOFs, wheel forces and work
         counters reset; time unchanged).
@@ -615,9 +615,16 @@ class VehicleCoupling:
         The first explicit step then sees the same contact forces (compressions exact up to the
         float32 rounding of u) and the same track loads as the static solve: the run starts in
         equilibrium. Returns {iterations, loads, rail_z, delta, solves} (``solves``: the static
-        solves' reports, the self-weight's first)."""
+        solves' reports, the self-weight's first).
+
+        ``on_solve(label, report)``, if given, is called after each static solve with its label
+        (``"self-weight"``, ``"wheel loads, round k"``) and report, before the next one starts: a
+        check that raises (:func:`warptrack.scenario.check_preload_solve`) stops the preload at the
+        first solve that failed, instead of spending the remaining solves on a wrong start."""
         model = solver.model
         u_g, weight_solve = _self_weight(solver, state, control, tol, static_method)
+        if on_solve is not None and weight_solve is not None:
+            on_solve("self-weight", weight_solve)
         self.node_u_reference = u_g
         s = self.system
         loads = self.static_loads.copy()
@@ -628,6 +635,8 @@ class VehicleCoupling:
             extra = self.rail_loads(loads, model.node_count)
             solves.append(solve_static_with_loads(solver, state, tmp, control, extra, tol=tol,
                                                   method=static_method))
+            if on_solve is not None:
+                on_solve(f"wheel loads, round {it}", solves[-1])
             u = tmp.displacement()
             rail_z = self.rail_height(u)
             if self.symmetric_rails:

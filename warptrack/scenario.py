@@ -206,8 +206,8 @@ def preload(sc: Scenario, state) -> dict:
     The wheelsets start with the vertical velocity v·r'(x) of the profile under them, so that at
     t = 0 they already follow the rail top instead of striking its slope (no start-up shock)."""
     veh = sc.vehicle
-    info = veh.preload(sc.solver, state, sc.control, static_method=sc.case.preload_method)
-    check_preload_solves(info.get("solves", []))
+    info = veh.preload(sc.solver, state, sc.control, static_method=sc.case.preload_method,
+                       on_solve=check_preload_solve)
     veh.set_speed(sc.case.speed)
     x = veh.wheel_x()
     h = 0.01
@@ -221,24 +221,25 @@ def preload(sc: Scenario, state) -> dict:
     return info
 
 
-def check_preload_solves(solves: list[dict]) -> None:
-    """Refuse a preload whose static solve did not converge: a CG that stopped at its iteration
-    cap (:func:`~warptrack.solver.cg_iteration_cap`) or on a non-finite residual leaves the track
-    out of equilibrium, and the dynamic run would start with a spurious transient.
+def check_preload_solve(label: str, rep: dict) -> None:
+    """Refuse a preload static solve that did not converge (called after each solve, so the
+    preload stops at the first failure): a CG that stopped at its iteration cap
+    (:func:`~warptrack.solver.cg_iteration_cap`) or on a non-finite residual leaves the track out
+    of equilibrium, and the dynamic run would start with a spurious transient.
 
-    Each report of ``solves`` (self-weight first, then the wheel-load rounds) has ``residual`` and
-    ``tolerance`` [N]; a refined CG is judged by its own residual (``cg_residual``), since the
-    true residual of the float32 force evaluation may sit above the tolerance
-    (:meth:`~warptrack.solver.ExplicitSolver.solve_static`). A direct solve reports 0 and 0."""
-    for i, rep in enumerate(solves):
-        reached = float(rep.get("cg_residual", rep["residual"]))
-        if math.isfinite(reached) and reached <= float(rep["tolerance"]):
-            continue
-        raise ValueError(
-            f"preload: static solve {i + 1} of {len(solves)} ({rep.get('method', '?')}) did not converge: "
-            f"residual {reached:.3g} N after {rep['iterations']} iterations, tolerance "
-            f"{float(rep['tolerance']):.3g} N; try run.preload_method = 'direct' (exact, if the model fits "
-            f"in memory) or 'amg'")
+    ``label`` names the solve (``"self-weight"``, ``"wheel loads, round k"``); the report ``rep``
+    has ``residual`` and ``tolerance`` [N]; a refined CG is judged by its own residual
+    (``cg_residual``), since the true residual of the float32 force evaluation may sit above the
+    tolerance (:meth:`~warptrack.solver.ExplicitSolver.solve_static`). A direct solve reports 0
+    and 0."""
+    reached = float(rep.get("cg_residual", rep["residual"]))
+    if math.isfinite(reached) and reached <= float(rep["tolerance"]):
+        return
+    raise ValueError(
+        f"preload: static solve of the {label} ({rep.get('method', '?')}) did not converge: "
+        f"residual {reached:.3g} N after {rep['iterations']} iterations, tolerance "
+        f"{float(rep['tolerance']):.3g} N; try run.preload_method = 'direct' (exact, if the model fits "
+        f"in memory) or 'amg'")
 
 
 def restore_preload(sc: Scenario, u_reference: np.ndarray) -> None:

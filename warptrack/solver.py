@@ -403,7 +403,7 @@ def cg_iteration_cap(node_count: int, maxiter: int | None = None) -> int:
     """The iteration cap of a static CG solve: ``maxiter`` if given, else 20 per node, at most
     50,000 (the same for the device CG and the host CG, Jacobi or AMG, of
     :func:`~warptrack.coupling.host_static_solve`); a preload solve that stops there is refused
-    (:func:`~warptrack.scenario.check_preload_solves`)."""
+    (:func:`~warptrack.scenario.check_preload_solve`)."""
     return maxiter or min(20 * node_count, 50_000)
 
 
