@@ -4,7 +4,8 @@
 # seconds; default: 590 s after this script starts):
 #   bench   step benchmarks (100k and 1M elements, elastic and Prony)
 #   coarse  the default case (coarse, half model) for the GPU-CPU agreement
-#   paper   the paper's case (paper preset, full width), timed
+#   paper   the paper's case (paper preset, full width), timed; if its preload is refused (a device
+#           CG that stopped at its iteration cap), again with run.preload_method = amg
 #   studies the four studies of section 3 on the paper preset (benchmarks/gpu_studies.sh; all the
 #           time left but $RESERVE_S seconds)
 #   tests   the CUDA test subset
@@ -50,9 +51,11 @@ run_case() {  # run_case LABEL CAP ARGS...: benchmarks/bench_paper.py on cuda:0
   local label=$1 c; c=$(cap "$2"); shift 2
   [ "$c" -gt 10 ] || return 0
   timeout "$c" python3 benchmarks/bench_paper.py --device cuda:0 --window bogie --run-dir /tmp/runs/$label \
-    --out $OUT/${label}_cuda0.json "$@" 2>&1 | tail -3
+    --out $OUT/${label}_cuda0.json "$@" 2>&1 | tee $OUT/${label}.log | tail -3
   keep "$label"
 }
+refused_preload() {  # refused_preload LABEL: did run_case LABEL stop at a preload that did not converge?
+  [ ! -s $OUT/${1}_cuda0.json ] && grep -q "preload: static solve .* did not converge" $OUT/${1}.log 2>/dev/null; }
 pack_out() {  # a call returns at most 8 files: the kept runs as runs<k>.tgz, the JSON and logs as
   # results<k>.tgz, k counting the packs (a later pack adds archives, it does not replace them)
   local k loose; k=$(ls $OUT/results*.tgz $OUT/runs*.tgz 2>/dev/null | wc -l)
@@ -67,9 +70,13 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
     bench) timeout "$(cap 75)" python3 benchmarks/bench_step.py --device cuda:0 --sizes 100000 1000000 \
              --materials elastic prony --assembly ${ASSEMBLY:-gather} --out $OUT/step_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     coarse) run_case coarse_half 60 --preset coarse --width half ;;
-    paper) run_case paper_full 90 --width full ;;  # its plots are kept with the run (keep)
+    paper) run_case paper_full 90 --width full   # its plots are kept with the run (keep)
+           # a device CG that stopped at its cap is refused (NOTES.md §30): time the run with the AMG host CG
+           # (and so the later paper-preset parts: PAPER_PRELOAD)
+           if refused_preload paper_full; then PAPER_PRELOAD="--set run.preload_method=amg"
+             run_case paper_full_amg 150 --width full $PAPER_PRELOAD; fi ;;
     paper_short) for n in ${SHORTS:-8 18}; do
-           run_case paper_full_short$n 90 --width full --set solver.short_spring_entries=$n
+           run_case paper_full_short$n 90 --width full --set solver.short_spring_entries=$n $PAPER_PRELOAD
          done ;;
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
     paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
@@ -105,7 +112,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --materials elastic prony --block-dims ${BLOCK_DIMS:-64 128 256} --out $OUT/step_blocks_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     profile) for w in ${PROFILE_WIDTHS:-half full}; do for n in ${PROFILE_SHORTS:-0}; do
            timeout "$(cap 120)" python3 benchmarks/profile_paper.py --device cuda:0 --width $w \
-             --set solver.short_spring_entries=$n \
+             --set solver.short_spring_entries=$n $PAPER_PRELOAD \
              --out $OUT/profile_paper_${w}_short${n}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
          done; done ;;
     ncu) for m in elastic prony; do
