@@ -354,6 +354,22 @@ def test_a_preload_that_did_not_converge_is_refused(tmp_path, capsys, monkeypatc
     assert not (tmp_path / "summary.json").exists()  # no dynamic run started
 
 
+def test_the_preload_check_judges_a_refined_cg_by_its_own_residual():
+    """``scenario.check_preload_solve`` (a contract check, no reference): a refined device CG
+    whose own residual met the tolerance passes even when the true float32 residual after it
+    sits above (``solve_static``'s report), a direct solve (0 and 0) passes, and a residual over
+    the tolerance or not finite is refused with the solve's label."""
+    from warptrack.scenario import check_preload_solve
+
+    check_preload_solve("self-weight", dict(method="cg", iterations=900, residual=2e-3, cg_residual=8e-4,
+                                            tolerance=1e-3))
+    check_preload_solve("self-weight", dict(method="direct", iterations=1, residual=0.0, tolerance=0.0))
+    for reached in (2e-3, float("nan")):
+        with pytest.raises(ValueError, match=r"static solve of the wheel loads, round 2 \(cg\) did not converge"):
+            check_preload_solve("wheel loads, round 2", dict(method="cg", iterations=50_000, residual=reached,
+                                                             cg_residual=reached, tolerance=1e-3))
+
+
 def test_out_that_is_a_file_and_a_case_file_that_is_not_toml(tmp_path, capsys):
     f = tmp_path / "afile"
     f.write_text("")
