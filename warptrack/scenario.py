@@ -38,7 +38,7 @@ import numpy as np
 from .case import Case, CaseError
 from .model import Control
 from .runner import ProbeSet
-from .solver import ExplicitSolver, SolverConfig
+from .solver import ExplicitSolver, SolverConfig, static_solve_residual
 
 #: accelerations are filtered at this frequency [Hz]: above the ~100 Hz the irregularity band
 #: excites at 350 km/h and the fastener-passing frequency (≤ 155 Hz), below the mesh's cut-off.
@@ -228,11 +228,10 @@ def check_preload_solve(label: str, rep: dict) -> None:
     of equilibrium, and the dynamic run would start with a spurious transient.
 
     ``label`` names the solve (``"self-weight"``, ``"wheel loads, round k"``); the report ``rep``
-    has ``residual`` and ``tolerance`` [N]; a refined CG is judged by its own residual
-    (``cg_residual``), since the true residual of the float32 force evaluation may sit above the
-    tolerance (:meth:`~warptrack.solver.ExplicitSolver.solve_static`). A direct solve reports 0
-    and 0."""
-    reached = float(rep.get("cg_residual", rep["residual"]))
+    has ``residual`` and ``tolerance`` [N]; it is judged by
+    :func:`~warptrack.solver.static_solve_residual` (a refined CG by its own residual). A direct
+    solve reports 0 and 0."""
+    reached = static_solve_residual(rep)
     if math.isfinite(reached) and reached <= float(rep["tolerance"]):
         return
     raise ValueError(

@@ -407,6 +407,13 @@ def cg_iteration_cap(node_count: int, maxiter: int | None = None) -> int:
     return maxiter or min(20 * node_count, 50_000)
 
 
+def static_solve_residual(report: dict) -> float:
+    """The residual [N] a static solve's ``report`` is judged by against its ``tolerance``: a
+    refined CG's own (``cg_residual``, :meth:`ExplicitSolver.solve_static`: the true residual of
+    the float32 force evaluation after it may sit above the tolerance), else ``residual``."""
+    return float(report.get("cg_residual", report["residual"]))
+
+
 def refine_displacement(u, set_displacement, true_residual, correction, atol: float):
     """Mixed-precision iterative refinement of a fully relaxed static solution ``u`` [m] (float64,
     [N, 3]): the rule of :meth:`ExplicitSolver._refine_cg`, shared by the host AMG CG.

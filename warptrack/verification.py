@@ -17,7 +17,7 @@ import warp as wp
 from .builder import HourglassSettings, ModelBuilder
 from .materials import Material, steel
 from .model import Control
-from .solver import ExplicitSolver, SolverConfig
+from .solver import ExplicitSolver, SolverConfig, static_solve_residual
 
 # -- tolerances ----------------------------------------------------------------------------------
 #: Patch test: stresses and nodal force sums are exact in exact arithmetic; float32 rounding over
@@ -196,7 +196,7 @@ def case_cantilever_static(device) -> list[CaseResult]:
                        error=errors[2], passed=shrinking and errors[2] <= CANTILEVER_FINE_TOL))
     model, solver, tip = cantilever((20, 2, 2), device, hourglass="none")
     w, info, _ = static_tip_deflection(model, solver, tip)
-    bad = (not np.isfinite(w)) or _rel(w, CANTILEVER_REFERENCE) > 1.0 or info.get("cg_residual", info["residual"]) > 10 * info["tolerance"]
+    bad = (not np.isfinite(w)) or _rel(w, CANTILEVER_REFERENCE) > 1.0 or static_solve_residual(info) > 10 * info["tolerance"]
     out.append(CaseResult("cantilever static 20x2x2 without hourglass control: singular", float(w),
                           CANTILEVER_REFERENCE, float(_rel(w, CANTILEVER_REFERENCE)) if np.isfinite(w) else math.inf,
                           1.0, bool(bad), "m",
