@@ -7,17 +7,19 @@ largest force, ~100 float32 roundings). And the direct and CG solves agree to th
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
 import warp as wp
 
+from warptrack import check_warp_version
 from warptrack import static as S
 from warptrack import verification as V
 from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
 from warptrack.model import Control
-from warptrack.solver import ExplicitSolver, SolverConfig, eval_hex8_forces
+from warptrack.solver import ExplicitSolver, SolverConfig, cg_graph_option, eval_hex8_forces
 
 FLOAT32_OPERATOR_TOL = 1e-5
 #: CG is stopped at a relative residual of 1e-8 in float32: the solutions agree to ~1e-5
@@ -74,8 +76,12 @@ def _without_springs(model):
     return v
 
 
+@pytest.mark.filterwarnings("error::DeprecationWarning")
 def test_direct_and_cg_agree(device):
-    """Static cantilever: the direct solve and the matrix-free CG give the same tip deflection."""
+    """Static cantilever: the direct solve and the matrix-free CG give the same tip deflection.
+    A deprecation warning from ``warp.optim.linear.cg`` is an error here: under Warp 1.20 the
+    call's old graph keyword warned (it goes in Warp 1.24), and a removed keyword would break
+    every device preload."""
     model, solver, tip = V.cantilever((20, 2, 2), device)
     s0, s1 = model.state(), model.state()
     solver.solve_static(s0, s1, Control(), method="direct")
@@ -83,6 +89,40 @@ def test_direct_and_cg_agree(device):
     solver.solve_static(s0, s1, Control(), method="cg", tol=1e-8)
     w_cg = s1.node_u.numpy()[tip, 2].mean()
     np.testing.assert_allclose(w_direct, w_cg, rtol=CG_AGREEMENT_TOL)
+
+
+def test_cg_graph_keyword_follows_the_warp_signature():
+    """``cg_graph_option`` names the graph keyword the given CG takes: ``use_graph`` (Warp 1.20
+    on) where it exists, ``use_cuda_graph`` (Warp 1.19) otherwise, and for the installed Warp one
+    that ``warp.optim.linear.cg`` accepts."""
+    import inspect
+
+    import warp.optim.linear as wpl
+
+    def cg_1_19(A, b, x, tol=None, use_cuda_graph=True):
+        return None
+
+    def cg_1_20(A, b, x, tol=None, use_graph=None, *, use_cuda_graph=None):
+        return None
+
+    assert cg_graph_option(cg_1_19, True) == {"use_cuda_graph": True}
+    assert cg_graph_option(cg_1_20, False) == {"use_graph": False}
+    (name,) = cg_graph_option(wpl.cg, True)
+    assert name in inspect.signature(wpl.cg).parameters
+
+
+@pytest.mark.parametrize("version, ok", [("1.19.0", True), ("1.20.1", True), ("2.0.0.dev3", True),
+                                         ("1.18.0", False), ("1.12.0", False), ("0.15.1", False),
+                                         ("unknown", False)])
+def test_warp_version_floor(version, ok):
+    """Warp older than ``MIN_WARP_VERSION`` (1.19: under 1.12 the device CG returned a zero
+    displacement on the cantilever above, benchmarks/NOTES.md §31) or an unreadable version is
+    refused with the version found and the one needed; 1.19 and later pass."""
+    if ok:
+        check_warp_version(version)
+    else:
+        with pytest.raises(ImportError, match=r"warp-lang >= 1\.19, found warp '" + re.escape(version)):
+            check_warp_version(version)
 
 
 AMG_REFINEMENT_GAIN = 3.0

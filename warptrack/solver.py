@@ -399,6 +399,17 @@ CG_REFINEMENTS = 4
 """Most refinement rounds of a CG static solve (:meth:`ExplicitSolver.solve_static`): each solves
 for the correction of the float64 displacement from its true residual."""
 
+
+def cg_graph_option(cg, capture: bool) -> dict:
+    """The keyword that asks ``warp.optim.linear.cg`` to capture its iterations in a CUDA graph:
+    ``use_graph`` from Warp 1.20 (``use_cuda_graph`` is deprecated there and goes in 1.24),
+    ``use_cuda_graph`` before it (Warp 1.19, the GPU machines' wheel)."""
+    import inspect
+
+    name = "use_graph" if "use_graph" in inspect.signature(cg).parameters else "use_cuda_graph"
+    return {name: capture}
+
+
 def cg_iteration_cap(node_count: int, maxiter: int | None = None) -> int:
     """The iteration cap of a static CG solve: ``maxiter`` if given, else 20 per node, at most
     50,000 (the same for the device CG and the host CG, Jacobi or AMG, of
@@ -956,7 +967,7 @@ class ExplicitSolver:
         )
         s["du"].zero_()
         return wpl.cg(A, s["rhs"], s["du"], tol=tol, maxiter=cg_iteration_cap(N, maxiter), M=Minv,
-                      check_every=25, use_cuda_graph=d.is_cuda)
+                      check_every=25, **cg_graph_option(wpl.cg, d.is_cuda))
 
     def amg_hierarchy(self):
         """The smoothed-aggregation hierarchy (:mod:`warptrack.amg`) of the fully relaxed
