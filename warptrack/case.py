@@ -62,7 +62,7 @@ class Case:
         streams: CUDA streams of a step, 1 to 3 (default 2: the node forces beside the element
             kernels; the same numbers as 1); ``SolverConfig.streams``.
         short_spring_entries: springs (and touched nodes) of at most this many entries run one
-            thread each, the rest one 32-lane block each (0: all on blocks; a speed setting);
+            thread each, the rest one 32-lane block each (default 8; 0: all on blocks; a speed setting);
             ``SolverConfig.short_spring_entries``.
         cpu_threads: host threads of a CPU step's force kernels, 1 to ``solver.CPU_THREADS_MAX``
             (default 1; the same numbers whatever the count); ``SolverConfig.cpu_threads``.
@@ -109,7 +109,7 @@ class Case:
     safety_factor: float = 0.9
     force_assembly: str = "gather"
     streams: int = 2
-    short_spring_entries: int = 0
+    short_spring_entries: int = 8
     cpu_threads: int = 1
     preload_method: str = "auto"
     device: str = "cpu"

@@ -82,8 +82,8 @@ class SolverConfig:
             atomic assembly adds the element forces to the same nodal buffer as the node forces.
         short_spring_entries: multi-point springs (and the nodes they touch) with at most this
             many entries are evaluated one thread each, the others one 32-lane block each
-            (kernels/springs.py) [-], 0 to :data:`SHORT_SPRING_ENTRIES_MAX`; 0: every one on a
-            block. A speed setting: on the CPU both kinds sum the entries in the same order and
+            (kernels/springs.py) [-], 0 to :data:`SHORT_SPRING_ENTRIES_MAX` (default 8, measured
+            faster on an H100: benchmarks/NOTES.md §32); 0: every one on a block. A speed setting: on the CPU both kinds sum the entries in the same order and
             give the same bits; on CUDA the block's tree sum rounds differently (float32).
         cpu_threads: host threads one step's force kernels run on, on the CPU device [-], 1 to
             :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
@@ -104,7 +104,7 @@ class SolverConfig:
     element_block_dim: int = ELEMENT_BLOCK_DIM
     force_assembly: str = "gather"
     streams: int = 2
-    short_spring_entries: int = 0
+    short_spring_entries: int = 8
     cpu_threads: int = 1
 
     def __post_init__(self):
