@@ -118,16 +118,16 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     compute the same numbers as one stream, with and without CUDA graphs, up to the run-to-run
     rounding of a GPU (measured here by repeating the one-stream run). The preload is the host's
     exact solve (``run.preload_method = direct``), so that the device CG's varying float32 dot
-    products do not add to that noise. The same holds for ``solver.short_spring_entries`` (the
-    ties one thread per spring and per node instead of one block each: a different float32 sum
-    order on CUDA). On the CPU a step has one stream whatever the setting (``streams_used`` = 1)
+    products do not add to that noise. The same holds for ``solver.short_spring_entries`` (8, the
+    default: the ties one thread per spring and per node; 0: one block each; a different float32
+    sum order on CUDA). On the CPU a step has one stream whatever the setting (``streams_used`` = 1)
     and a block one lane, so the runs are bit for bit the default one; so is a CPU step on three
     host threads (``solver.cpu_threads``: each element group cut into three slices of its element
     list and the integrator into three node ranges, beside the node forces), since every kernel
     writes its own elements' or nodes' outputs and each sum keeps its order."""
     if not wp.get_device(device).is_cuda:
         for label, extra, threads in [("cpu3", ["--set", "solver.streams=3"], 1),
-                                      ("cpu_short", ["--set", "solver.short_spring_entries=8"], 1),
+                                      ("cpu_tiled", ["--set", "solver.short_spring_entries=0"], 1),
                                       ("cpu_threads", ["--cpu-threads", "3"], 3)]:
             out = tmp_path / label
             assert main(["run", "--out", str(out), *SMALL, *extra]) == 0

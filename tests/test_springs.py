@@ -219,7 +219,7 @@ def test_short_springs_one_thread_each_are_the_tiled_forces(device, short):
     s.node_v.assign((rng.normal(size=(model.node_count, 3)) * 1e-2).astype(np.float32))
     s.spring_rate.assign(rng.normal(size=model.spring_count).astype(np.float32))
     results = []
-    for solver in (ExplicitSolver(model), short_solver):
+    for solver in (ExplicitSolver(model, SolverConfig(short_spring_entries=0)), short_solver):
         out = model.state()
         f = wp.zeros(model.node_count, dtype=wp.vec3, device=model.device)
         solver.eval_springs(s.node_u, s.node_v, s.spring_energy, s.spring_rate, 1e-5, 1, out.spring_force,
