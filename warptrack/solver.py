@@ -83,8 +83,9 @@ class SolverConfig:
         short_spring_entries: multi-point springs (and the nodes they touch) with at most this
             many entries are evaluated one thread each, the others one 32-lane block each
             (kernels/springs.py) [-], 0 to :data:`SHORT_SPRING_ENTRIES_MAX` (default 8, measured
-            faster on an H100: benchmarks/NOTES.md §32); 0: every one on a block. A speed setting: on the CPU both kinds sum the entries in the same order and
-            give the same bits; on CUDA the block's tree sum rounds differently (float32).
+            faster on an H100: benchmarks/NOTES.md §32); 0: every one on a block. A speed
+            setting: on the CPU both kinds sum the entries in the same order and give the same
+            bits; on CUDA the block's tree sum rounds differently (float32).
         cpu_threads: host threads one step's force kernels run on, on the CPU device [-], 1 to
             :data:`CPU_THREADS_MAX` (default 1). A Warp CPU launch runs serially on the thread
             that makes it; with N > 1 every element group is cut into N slices of its element
