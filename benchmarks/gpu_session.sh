@@ -14,6 +14,8 @@
 #   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
 #   profile per-kernel GPU time of a paper-preset step, half and full width (profile_paper.py;
 #           $PROFILE_WIDTHS), at each solver.short_spring_entries of $PROFILE_SHORTS (default 0)
+#   graph   each launch of one paper-preset step timed alone as CUDA-graph nodes, each stream's chain,
+#           and the whole step at each STREAMS:SHORT of $GRAPH_VARIANTS (profile_graph.py; $PROFILE_WIDTHS)
 #   paper_atomic  the paper's case with solver.force_assembly = "atomic"
 #   graded  coarse, paper and fine presets (half model) with mesh.subgrade_grading = $GRADING
 #           (default 1.3), for the mesh convergence of issue 6 (presets: $GRADED_PRESETS)
@@ -115,6 +117,10 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --set solver.short_spring_entries=$n $PAPER_PRELOAD \
              --out $OUT/profile_paper_${w}_short${n}_cuda0.json 2>&1 | grep -E "us/step|ms_per_step|rror"
          done; done ;;
+    graph) for w in ${PROFILE_WIDTHS:-half full}; do
+           timeout "$(cap 150)" python3 benchmarks/profile_graph.py --device cuda:0 --width $w \
+             --variants ${GRAPH_VARIANTS:-2:8 1:8 3:8 2:0} --out $OUT/graph_paper_${w}_cuda0.json 2>&1 | grep -E " us|rror"
+         done ;;
     ncu) for m in elastic prony; do
            timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \
              --set full python3 benchmarks/profile_kernels.py --device cuda:0 --size 1000000 --material $m \
