@@ -4,11 +4,16 @@ accounting and the moving constant load. The wheel–rail contact itself (point 
 
 import warp as wp
 
-from .vehicle import find_segment, rail_top_height, sample_uniform_table
+from .vehicle import find_segment, patch_span, point_weight, rail_field, sample_uniform_table
 
 wp.set_module_options({"enable_backward": False})
 
 PI64 = wp.constant(wp.float64(3.141592653589793))
+
+#: First contact-sample thread of :func:`vehicle_energy_terms`: the vehicle's DOF threads (10)
+#: fill the first warp alone, so that the samples' searches do not diverge from them.
+ENERGY_SAMPLE_OFFSET = wp.constant(32)
+
 
 
 @wp.kernel
@@ -43,49 +48,64 @@ def vehicle_energy_terms(
     contact_samples: wp.array2d(dtype=wp.float64),
 ):
     """The terms of :func:`accumulate_vehicle_energy`, one thread each (launch with dim
-    10 + 4·contacts), so that the rail-top searches of the contacts run side by side instead of
-    one after another in a single thread (benchmarks/NOTES.md §9).
+    ``ENERGY_SAMPLE_OFFSET`` + 4·contacts), so that the rail-top searches of the contacts run side
+    by side instead of one after another in a single thread (benchmarks/NOTES.md §9).
 
     Threads 0–9, DOF i: ``dof_terms[i]`` = (½ m v_n², ½ q_i (Kq)_i, (C v_{n−1/2})_i v_n Δt,
-    f_g,i v_n Δt), v_n the mean of the half-step velocities. Threads 10 + 4c + k, contact c:
-    ``contact_samples[c, k]`` = the rail-top surface s = u_z + r [m] at x_c + VΔt/2 (k = 0) and
-    at x_c − VΔt/2 (k = 1) at u_n, and the rail-top velocity [m/s] at x_c from v_{n−1/2} (k = 2)
-    and v_{n+1/2} (k = 3)."""
+    f_g,i v_n Δt), v_n the mean of the half-step velocities; threads 10 to
+    ``ENERGY_SAMPLE_OFFSET`` − 1 idle, so that the DOF threads have a warp of their own. Threads
+    ``ENERGY_SAMPLE_OFFSET`` + 4c + k, contact c: ``contact_samples[c, k]`` = the rail-top surface
+    s = u_z + r [m] at x_c + VΔt/2 (k = 0) and at x_c − VΔt/2 (k = 1) at u_n, and the rail-top
+    velocity [m/s] at x_c from v_{n−1/2} (k = 2) and v_{n+1/2} (k = 3). The four samples of a
+    contact share a warp and take one path through the search (only the field they read
+    differs), so the warp runs one search chain, not four one after another (§33)."""
     t = wp.tid()
     n = vehicle_q_in.shape[0]
-    if t < n:
-        i = t
-        vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
-        kq = wp.float64(0.0)
-        cv = wp.float64(0.0)
-        for j in range(n):
-            kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
-            cv += vehicle_damping[i, j] * vehicle_v_in[j]
-        dof_terms[i, 0] = wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
-        dof_terms[i, 1] = wp.float64(0.5) * vehicle_q_in[i] * kq
-        dof_terms[i, 2] = cv * vm * dt
-        dof_terms[i, 3] = vehicle_gravity_force[i] * vm * dt
+    if t < ENERGY_SAMPLE_OFFSET:
+        if t < n:
+            i = t
+            vm = wp.float64(0.5) * (vehicle_v_in[i] + vehicle_v_next[i])
+            kq = wp.float64(0.0)
+            cv = wp.float64(0.0)
+            for j in range(n):
+                kq += vehicle_stiffness[i, j] * vehicle_q_in[j]
+                cv += vehicle_damping[i, j] * vehicle_v_in[j]
+            dof_terms[i, 0] = wp.float64(0.5) * vm * vm / vehicle_inv_mass[i]
+            dof_terms[i, 1] = wp.float64(0.5) * vehicle_q_in[i] * kq
+            dof_terms[i, 2] = cv * vm * dt
+            dof_terms[i, 3] = vehicle_gravity_force[i] * vm * dt
         return
-    c = (t - n) // 4
-    k = (t - n) - 4 * c
+    c = (t - ENERGY_SAMPLE_OFFSET) // 4
+    k = (t - ENERGY_SAMPLE_OFFSET) - 4 * c
     half = wp.float64(0.5) * vehicle_speed[0] * dt
     xc = vehicle_x_in[0] - wheel_offset[c]
     rail = wheel_rail[c]
     lo = rail_top_start[rail]
     hi = rail_top_start[rail + 1]
-    value = wp.float64(0.0)
+    x = xc
     if k == 0:
-        value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx,
-                                     xc + half) + rail_top_height(
-            rail_top_x, rail_top_node, lo, hi, node_u, xc + half, patch_length)
+        x = xc + half
     elif k == 1:
-        value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx,
-                                     xc - half) + rail_top_height(
-            rail_top_x, rail_top_node, lo, hi, node_u, xc - half, patch_length)
-    elif k == 2:
-        value = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v, xc, patch_length)
+        x = xc - half
+    # the weights (one search), then the field of sample k
+    seg = int(-1)
+    w = wp.float64(0.0)
+    a = wp.float64(0.0)
+    b = wp.float64(0.0)
+    seg_a = int(0)
+    seg_b = int(-1)
+    if patch_length <= wp.float64(0.0):
+        seg, w = point_weight(rail_top_x, lo, hi, x)
     else:
-        value = rail_top_height(rail_top_x, rail_top_node, lo, hi, node_v_next, xc, patch_length)
+        a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    value = wp.float64(0.0)
+    if k < 2:
+        value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, x) + rail_field(
+            rail_top_x, rail_top_node, node_u, seg, w, a, b, seg_a, seg_b, patch_length)
+    elif k == 2:
+        value = rail_field(rail_top_x, rail_top_node, node_v, seg, w, a, b, seg_a, seg_b, patch_length)
+    else:
+        value = rail_field(rail_top_x, rail_top_node, node_v_next, seg, w, a, b, seg_a, seg_b, patch_length)
     contact_samples[c, k] = value
 
 

@@ -81,6 +81,18 @@ def find_segment(xs: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.float64
 
 
 @wp.func
+def walk_segment(xs: wp.array(dtype=wp.float64), start: int, hi: int, x: wp.float64):
+    """:func:`find_segment` of x [m] on [lo, hi) when a segment ``start`` with xs[start] <= x is
+    known (x <= xs[hi−1]): the largest i in [start, hi−2] with xs[i] <= x, found by walking up
+    from ``start`` (the binary search returns the same index). A contact patch spans one or two
+    segments, so this is one or two loads where the search is a chain of log2(hi − lo)."""
+    i = start
+    while i + 2 < hi and xs[i + 1] <= x:
+        i += 1
+    return i
+
+
+@wp.func
 def hat_integral(xa: wp.float64, xb: wp.float64, s0: wp.float64, s1: wp.float64):
     """(∫ N_a, ∫ N_b) [m] over [s0, s1] ⊂ [xa, xb] [m] of the linear hats N_a = (xb − s)/L and
     N_b = (s − xa)/L."""
@@ -109,9 +121,8 @@ def patch_span(rail_top_x: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.f
     a = wp.max(x - wp.float64(0.5) * patch_length, rail_top_x[lo])
     b = wp.min(x + wp.float64(0.5) * patch_length, rail_top_x[hi - 1])
     seg_a = find_segment(rail_top_x, lo, hi, a)
-    seg_b = find_segment(rail_top_x, lo, hi, b)
-    if b > a and seg_a >= 0 and seg_b >= 0:
-        return a, b, seg_a, seg_b
+    if b > a and seg_a >= 0:
+        return a, b, seg_a, walk_segment(rail_top_x, seg_a, hi, b)
     return a, b, 0, -1
 
 
@@ -152,18 +163,17 @@ def point_height(rail_top_node: wp.array(dtype=wp.int32), node_u: wp.array(dtype
 
 
 @wp.func
-def rail_top_height(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
-                    lo: int, hi: int, node_u: wp.array(dtype=wp.vec3), x: wp.float64,
-                    patch_length: wp.float64):
-    """Rail-top u_z at x [m] on the line [lo, hi) (in the units of ``node_u``: [m] for
-    displacements, [m/s] for velocities): linear interpolation (``patch_length`` h <= 0) or its
-    mean over [x − h/2, x + h/2] (h [m]; the part beyond the line counts as a rigid rail, 0).
-    0 beyond the line's ends."""
+def rail_field(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
+               field: wp.array(dtype=wp.vec3), seg: int, w: wp.float64, a: wp.float64, b: wp.float64,
+               seg_a: int, seg_b: int, patch_length: wp.float64):
+    """Rail-top z of ``field`` (displacement [m] or velocity [m/s]) with the weights of one search:
+    (seg, w) of :func:`point_weight` for a point contact (``patch_length`` h <= 0), the span
+    (a, b, seg_a, seg_b) of :func:`patch_span` for a patch (h > 0 [m]). The value is the linear
+    interpolation at the searched x, or its mean over [x − h/2, x + h/2] (the part beyond the line
+    counts as a rigid rail, 0); 0 beyond the line's ends."""
     if patch_length <= wp.float64(0.0):
-        seg, w = point_weight(rail_top_x, lo, hi, x)
-        return point_height(rail_top_node, node_u, seg, w)
-    a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
-    return span_height(rail_top_x, rail_top_node, node_u, a, b, seg_a, seg_b, patch_length)
+        return point_height(rail_top_node, field, seg, w)
+    return span_height(rail_top_x, rail_top_node, field, a, b, seg_a, seg_b, patch_length)
 
 
 @wp.func
@@ -240,13 +250,11 @@ def eval_wheel_contact(
     b = wp.float64(0.0)
     seg_a = int(0)
     seg_b = int(-1)
-    z_rail = wp.float64(0.0)
     if patch_length <= wp.float64(0.0):
         seg, w = point_weight(rail_top_x, lo, hi, xw)
-        z_rail = point_height(rail_top_node, node_u, seg, w)
     else:
         a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, xw, patch_length)
-        z_rail = span_height(rail_top_x, rail_top_node, node_u, a, b, seg_a, seg_b, patch_length)
+    z_rail = rail_field(rail_top_x, rail_top_node, node_u, seg, w, a, b, seg_a, seg_b, patch_length)
     r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
     delta = z_rail + r - vehicle_q[wheel_dof[c]]
     q = hertz_force(delta, hertz_g)

@@ -494,7 +494,9 @@ class VehicleCoupling:
             wheel_force=self._wheel_force, wheel_delta=self._wheel_delta, node_f=node_f_ext,
             patch_length=self.patch_length)
 
-    def advance(self, model, state_in, state_out, control, dt) -> None:
+    def advance_with_forces(self, model, state_in, state_out, control, dt) -> None:
+        """The vehicle's central-difference step (it needs only this step's contact forces): run
+        with the node forces, beside the element kernels, not after the track's integrator."""
         vi = state_in.extensions[self.name]
         vo = state_out.extensions[self.name]
         advance_vehicle(
@@ -503,9 +505,16 @@ class VehicleCoupling:
             wheel_dof=self.wheel_dof, vehicle_q_in=vi.q, vehicle_v_in=vi.v, vehicle_x_in=vi.x,
             wheel_force=self._wheel_force, vehicle_speed=self.speed, dt=dt,
             vehicle_q_out=vo.q, vehicle_v_out=vo.v, vehicle_x_out=vo.x)
+
+    def advance(self, model, state_in, state_out, control, dt) -> None:
+        """The vehicle's energy account of the step (it needs the track's v_{n+1/2}: after the
+        integrator)."""
+        vi = state_in.extensions[self.name]
+        vo = state_out.extensions[self.name]
         x0, dx, _ = self.table
         wp.launch(
-            coupling_kernels.vehicle_energy_terms, dim=DOF_COUNT + 4 * self.system.contact_count,
+            coupling_kernels.vehicle_energy_terms,
+            dim=coupling_kernels.ENERGY_SAMPLE_OFFSET + 4 * self.system.contact_count,
             inputs=[self.inv_mass, self.stiffness, self.damping, self.gravity_force,
                     self.wheel_offset, self.wheel_rail, self.rail_top_x, self.rail_top_node,
                     self.rail_top_start, wp.float64(self.patch_length), wp.float64(x0),
@@ -717,6 +726,9 @@ class MovingLoad:
                           wp.float64(self.x0), wp.float64(self.speed),
                           wp.float64(self.ramp_time), state_in.time],
                   outputs=[node_f_ext], device=self.device)
+
+    def advance_with_forces(self, model, state_in, state_out, control, dt) -> None:
+        pass
 
     def advance(self, model, state_in, state_out, control, dt) -> None:
         pass

@@ -664,7 +664,10 @@ class ExplicitSolver:
     def eval_node_forces(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """The forces other than the elements' (the second stage of :meth:`step`): connectors,
         multi-point springs and absorbing faces into ``node_f``, nodal loads and the extensions'
-        forces (wheel contacts) into ``node_f_ext`` [N]; their state to ``state_out``."""
+        forces (wheel contacts) into ``node_f_ext`` [N]; their state to ``state_out``. Each
+        extension's ``advance_with_forces`` (the vehicle's step, which needs only its contact
+        forces) follows its forces here, beside the element kernels; its ``advance`` (what needs
+        the track's new velocities) runs after the integrator."""
         model = self.model
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
@@ -677,6 +680,7 @@ class ExplicitSolver:
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
+            ext.advance_with_forces(model, state_in, state_out, control, dt)
 
     # -- one explicit step -------------------------------------------------------------------
     def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
