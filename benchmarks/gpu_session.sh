@@ -27,6 +27,7 @@
 #           refine_preset(fine, every group 2); half model, ~3.0M hexahedra) with mesh.subgrade_grading = $GRADING: the fourth level of
 #           the convergence study (cap $FINE2_CAP s, default 520)
 #   paper_streams3  the paper's case with solver.streams = 3 (timing)
+#   paper_streams   the paper's case with solver.streams = each of $STREAM_SET (default "3 4")
 #   paper_short  the paper's case with solver.short_spring_entries = each of $SHORTS (default
 #           "8 18": 8 takes the ties one thread per spring and the nodes of up to 8 entries one
 #           thread each, 18 also the nodes of 9 to 18 entries; timing against "paper")
@@ -81,6 +82,9 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
            run_case paper_full_short$n 90 --width full --set solver.short_spring_entries=$n $PAPER_PRELOAD
          done ;;
     paper_streams3) run_case paper_full_streams3 90 --width full --set solver.streams=3 ;;
+    paper_streams) for n in ${STREAM_SET:-3 4}; do
+           run_case paper_full_streams$n 90 --width full --set solver.streams=$n $PAPER_PRELOAD
+         done ;;
     paper_previous) run_case paper_full_previous 90 --width full --set mesh.ca_cells_z=1 \
              --set mesh.surface_cells_z=1 --set mesh.body_cells_z=3 ;;
     cpu_threads) timeout "$(cap 120)" python3 benchmarks/bench_step.py --device cpu --sizes 100000 \
@@ -119,7 +123,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
          done; done ;;
     graph) for w in ${PROFILE_WIDTHS:-half full}; do
            timeout "$(cap 150)" python3 benchmarks/profile_graph.py --device cuda:0 --width $w \
-             --variants ${GRAPH_VARIANTS:-2:8 1:8 3:8 2:0} --out $OUT/graph_paper_${w}_cuda0.json 2>&1 | grep -E " us|rror"
+             --variants ${GRAPH_VARIANTS:-2:8 1:8 3:8 4:8} --out $OUT/graph_paper_${w}_cuda0.json 2>&1 | grep -E " us|rror"
          done ;;
     ncu) for m in elastic prony; do
            timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \

@@ -1,7 +1,7 @@
 """Where one captured step of a track case goes, kernel by kernel, without the launch wait.
 
     python benchmarks/profile_graph.py [--device cuda:0] [--preset paper] [--width full]
-                                       [--repeat 100] [--variants 2:8 1:8 3:8]
+                                       [--repeat 100] [--variants 2:8 1:8 3:8 4:8]
                                        [--set KEY=VALUE ...] [--out benchmarks/results/graph_<preset>_<width>.json]
 
 ``profile_paper.py`` times the kernels launched one by one from Python, so a small kernel's figure
@@ -94,7 +94,7 @@ def main(argv=None):
     p.add_argument("--preset", default="paper")
     p.add_argument("--width", default="full", choices=["half", "full"])
     p.add_argument("--repeat", type=int, default=100)
-    p.add_argument("--variants", nargs="*", default=["2:8", "1:8", "3:8"],
+    p.add_argument("--variants", nargs="*", default=["2:8", "1:8", "3:8", "4:8"],
                    help="STREAMS:SHORT_SPRING_ENTRIES of each whole-step timing")
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--out", default=None)

@@ -220,16 +220,16 @@ def scatter_spring_force(
     node_f: wp.array(dtype=wp.vec3),
 ):
     """Add −Σ F_s g_e over the entries e on touched node ``touched_ids[b]`` to ``node_f`` [N].
-    Each block owns one node, its lanes take the node's entries and their sum has a fixed order
-    (no atomics); lane 0 writes."""
+    Each block owns one node, its lanes take the node's entries and their sum has a fixed order;
+    lane 0 adds it with an atomic (the only add to that node in this launch, so the same number
+    as a plain add; the atomic lets the absorbing faces add to the buffer from another stream)."""
     b, lane = wp.tid()
     t = touched_ids[b]
     f = touched_force(t, lane, wp.block_dim(), spring_touched_start, spring_touched_entry, spring_entry_row,
                       spring_coeff, spring_force)
     f = wp.tile_sum(wp.tile(f, preserve_type=True))[0]
     if lane == 0:
-        n = spring_touched_node[t]
-        node_f[n] = node_f[n] + f
+        wp.atomic_add(node_f, spring_touched_node[t], f)
 
 
 @wp.kernel
@@ -251,5 +251,4 @@ def scatter_short_spring_force(
     t = touched_ids[wp.tid()]
     f = touched_force(t, 0, 1, spring_touched_start, spring_touched_entry, spring_entry_row, spring_coeff,
                       spring_force)
-    n = spring_touched_node[t]
-    node_f[n] = node_f[n] + f
+    wp.atomic_add(node_f, spring_touched_node[t], f)

@@ -152,8 +152,8 @@ def test_atomic_and_gather_assembly_agree(device):
 def test_force_assembly_is_validated():
     with pytest.raises(ValueError, match="force_assembly"):
         SolverConfig(force_assembly="scatter")
-    with pytest.raises(ValueError, match=r"streams = 4 is not an integer in \[1, 3\]"):
-        SolverConfig(streams=4)
+    with pytest.raises(ValueError, match=r"streams = 5 is not an integer in \[1, 4\]"):
+        SolverConfig(streams=5)
 
 
 def test_cpu_and_cuda_agree():

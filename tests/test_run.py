@@ -114,8 +114,10 @@ def _noise_kind(column: str) -> str:
 
 def test_streams_give_the_same_run(device, run_dir, tmp_path):
     """``solver.streams``: the node forces (springs, absorbing faces, wheel contacts) on a side
-    stream beside the element kernels (2, the default) and the Prony element group on a third (3)
-    compute the same numbers as one stream, with and without CUDA graphs, up to the run-to-run
+    stream beside the element kernels (2, the default), the Prony element group on a third (3) and
+    the node forces split over two streams (4: springs on one; absorbing faces, wheel contacts and
+    the vehicle's step on the other, adding to the nodal buffer with atomics) compute the same
+    numbers as one stream, with and without CUDA graphs, up to the run-to-run
     rounding of a GPU (measured here by repeating the one-stream run). The preload is the host's
     exact solve (``run.preload_method = direct``), so that the device CG's varying float32 dot
     products do not add to that noise. The same holds for ``solver.short_spring_entries`` (8, the
@@ -127,6 +129,7 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     writes its own elements' or nodes' outputs and each sum keeps its order."""
     if not wp.get_device(device).is_cuda:
         for label, extra, threads in [("cpu3", ["--set", "solver.streams=3"], 1),
+                                      ("cpu4", ["--set", "solver.streams=4"], 1),
                                       ("cpu_tiled", ["--set", "solver.short_spring_entries=0"], 1),
                                       ("cpu_threads", ["--cpu-threads", "3"], 3)]:
             out = tmp_path / label
@@ -138,7 +141,8 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
         return
     runs = {}
     for label, streams, graph, short in [("ref", 1, True, 0), ("repeat", 1, True, 0), ("2", 2, True, 0),
-                                         ("3", 3, True, 0), ("3 eager", 3, False, 0), ("2 short", 2, True, 8)]:
+                                         ("3", 3, True, 0), ("3 eager", 3, False, 0), ("2 short", 2, True, 8),
+                                         ("4", 4, True, 8), ("4 eager", 4, False, 8)]:
         out = tmp_path / label.replace(" ", "_")
         assert main(["run", "--out", str(out), *SMALL, "--set", f"run.device={device}",
                      "--set", "run.preload_method=direct", "--set", f"solver.streams={streams}",
@@ -211,7 +215,7 @@ def test_resume_of_a_completed_run_is_refused(run_dir, capsys):
     (["--set", "geometry.body_thickness_m=-2"], ["geometry.body_thickness_m", "(0, inf) m"]),
     (["--set", "geometry.boss_radius_m=0.5"], ["geometry.boss_radius_m", "notch_radius"]),
     (["--set", "mesh.body_cells_z=0"], ["mesh.body_cells_z", "[1, 64]"]),
-    (["--set", "solver.streams=4"], ["solver.streams", "1 | 2 | 3"]),
+    (["--set", "solver.streams=5"], ["solver.streams", "1 | 2 | 3 | 4"]),
     (["--set", "solver.short_spring_entries=33"], ["solver.short_spring_entries", "0..32"]),
     (["--set", "solver.cpu_threads=0"], ["solver.cpu_threads", "1..256"]),
     (["--set", "track.tie_penalty=0"], ["track.tie_penalty", "[0.1, 1e4]"]),

@@ -59,8 +59,9 @@ class Case:
         force_assembly: "gather" (default: element forces summed per node in a fixed order,
             bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
-        streams: CUDA streams of a step, 1 to 3 (default 2: the node forces beside the element
-            kernels; the same numbers as 1); ``SolverConfig.streams``.
+        streams: CUDA streams of a step, 1 to 4 (default 2: the node forces beside the element
+            kernels; 3: also the Prony elements; 4: also the node forces on two streams; the same
+            numbers as 1); ``SolverConfig.streams``.
         short_spring_entries: springs (and touched nodes) of at most this many entries run one
             thread each, the rest one 32-lane block each (default 8; 0: all on blocks; a speed setting);
             ``SolverConfig.short_spring_entries``.

@@ -43,7 +43,7 @@ ELEMENT_BLOCK_DIM = 128
 FORCE_ASSEMBLY_MODES = ("gather", "atomic")
 
 #: Allowed :attr:`SolverConfig.streams`.
-STREAM_COUNTS = (1, 2, 3)
+STREAM_COUNTS = (1, 2, 3, 4)
 
 #: Largest :attr:`SolverConfig.short_spring_entries`: beyond a block's 32 lanes a serial thread
 #: can only be slower.
@@ -71,13 +71,16 @@ class SolverConfig:
             nodal force buffer with atomics, which moves fewer bytes but makes GPU results vary
             in the last float32 bits from run to run (the order of the additions varies). The CPU
             runs serially, so both are reproducible there.
-        streams: CUDA streams one step's force kernels run on [-], 1 to 3. 1: one after another.
+        streams: CUDA streams one step's force kernels run on [-], 1 to 4. 1: one after another.
             2 (default): the node forces (connectors, multi-point springs, absorbing faces, nodal
-            loads, wheel contacts: small latency-bound kernels) on a second stream, beside the
-            element kernels, joined before the integrator. 3: also the second element group
-            (elastic and Prony elements are launched as two kernels) on a third stream. The
-            kernels write disjoint outputs (element corners against the nodal buffers), so the
-            results are the same numbers whatever the count. Effective only on CUDA with the
+            loads, wheel contacts and the vehicle's step: small latency-bound kernels) on a second
+            stream, beside the element kernels, joined before the integrator. 3: also the second
+            element group (elastic and Prony elements are launched as two kernels) on a third
+            stream. 4: also the node forces split over two streams, the connectors and springs on
+            one, the absorbing faces, nodal loads and extensions on the other. The element kernels
+            write their own corners, the node forces add to the nodal buffers with atomics, so
+            the results are the same numbers whatever the count up to the order of those atomic
+            additions (which varies run to run on CUDA anyway). Effective only on CUDA with the
             ``"gather"`` assembly (:attr:`ExplicitSolver.streams_used`): the CPU has one stream, and
             atomic assembly adds the element forces to the same nodal buffer as the node forces.
         short_spring_entries: multi-point springs (and the nodes they touch) with at most this
@@ -551,11 +554,18 @@ class ExplicitSolver:
         self._zero_nodes = wp.zeros(N, dtype=wp.vec3, device=d)
         self._static = None
         # concurrent streams of the step (SolverConfig.streams), created here, never in a capture:
-        # side streams and the fork/join events that order them against the device's stream
-        self._side_streams = []
+        # side streams and the fork/join events that order them against the device's stream.
+        # Node forces on _side_streams[0] (and the boundary/extension part on the last one with
+        # 4 streams), element groups on the device's stream and _side_streams[1 : 1 + extra]
+        self._side_streams, self._split_node_forces, self._group_side_streams = [], False, []
         if d.is_cuda and self.config.force_assembly == "gather":
-            n_side = min(self.config.streams, 1 + len(model.hex_groups)) - 1
+            streams = self.config.streams
+            self._split_node_forces = streams >= 4
+            node = 2 if self._split_node_forces else 1
+            extra_groups = max(0, min(streams - node, len(model.hex_groups)) - 1)
+            n_side = node + extra_groups if streams > 1 else 0
             self._side_streams = [wp.Stream(d) for _ in range(n_side)]
+            self._group_side_streams = self._side_streams[1:1 + extra_groups]
             self._fork_events = [wp.Event(d) for _ in range(n_side)]
             self._join_events = [wp.Event(d) for _ in range(n_side)]
         # host threads of a CPU step (SolverConfig.cpu_threads): the pool and the element groups
@@ -667,7 +677,14 @@ class ExplicitSolver:
         forces (wheel contacts) into ``node_f_ext`` [N]; their state to ``state_out``. Each
         extension's ``advance_with_forces`` (the vehicle's step, which needs only its contact
         forces) follows its forces here, beside the element kernels; its ``advance`` (what needs
-        the track's new velocities) runs after the integrator."""
+        the track's new velocities) runs after the integrator. The two halves
+        (:meth:`eval_coupling_forces`, :meth:`eval_boundary_forces`) add to the buffers with
+        atomics, so they may run on two streams (``streams = 4``)."""
+        self.eval_coupling_forces(state_in, state_out, dt)
+        self.eval_boundary_forces(state_in, state_out, control, dt)
+
+    def eval_coupling_forces(self, state_in: State, state_out: State, dt: float) -> None:
+        """First half of :meth:`eval_node_forces`: connectors and multi-point springs."""
         model = self.model
         eval_connector_forces(model, state_in.node_u, state_in.node_v, state_in.connector_energy, dt, 1,
                               state_out.connector_force, state_out.connector_energy, self.node_f,
@@ -675,6 +692,11 @@ class ExplicitSolver:
         self.eval_springs(state_in.node_u, state_in.node_v, state_in.spring_energy, state_in.spring_rate, dt, 1,
                           state_out.spring_force, state_out.spring_energy, state_out.spring_rate, self.node_f,
                           state_in.node_u_lo)
+
+    def eval_boundary_forces(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+        """Second half of :meth:`eval_node_forces`: absorbing faces, nodal loads, the extensions'
+        forces and their ``advance_with_forces``."""
+        model = self.model
         eval_absorbing_forces(model, state_in.node_u, state_in.node_v, state_in.face_energy, dt, 1,
                               state_out.face_energy, self.node_f, state_in.face_damper, state_out.face_damper)
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
@@ -699,9 +721,15 @@ class ExplicitSolver:
                 main = wp.get_stream(model.device)
                 for side, fork in zip(self._side_streams, self._fork_events):
                     side.wait_stream(main, event=fork)
-                with wp.ScopedStream(self._side_streams[0], sync_enter=False):
-                    self.eval_node_forces(state_in, state_out, control, dt)
-                groups = [main] + self._side_streams[1:]
+                if self._split_node_forces:
+                    with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                        self.eval_coupling_forces(state_in, state_out, dt)
+                    with wp.ScopedStream(self._side_streams[-1], sync_enter=False):
+                        self.eval_boundary_forces(state_in, state_out, control, dt)
+                else:
+                    with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                        self.eval_node_forces(state_in, state_out, control, dt)
+                groups = [main] + self._group_side_streams
                 self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
                                           group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
                 for side, join in zip(self._side_streams, self._join_events):
