@@ -149,6 +149,18 @@ def test_atomic_and_gather_assembly_agree(device):
     np.testing.assert_allclose(ua, ug, rtol=0, atol=ASSEMBLY_ATOL * np.abs(ug).max())
 
 
+def test_case_and_solver_speed_defaults_agree():
+    """The case's [solver] speed keys (result-neutral: streams, springs' launch plan, assembly,
+    host threads) default to SolverConfig's own defaults, so that a model built without a case
+    runs the plan the benchmarks measured. (The hourglass form differs on purpose: the case takes
+    the enhanced form of the paper model, SolverConfig the plain stiffness form.)"""
+    from warptrack.case import Case
+
+    case, cfg = Case(), SolverConfig()
+    for key in ("force_assembly", "streams", "short_spring_entries", "cpu_threads", "safety_factor"):
+        assert getattr(case, key) == getattr(cfg, key), key
+
+
 def test_force_assembly_is_validated():
     with pytest.raises(ValueError, match="force_assembly"):
         SolverConfig(force_assembly="scatter")

@@ -82,7 +82,7 @@ def test_full_width_model_runs_like_the_half_model(run_dir, tmp_path):
 
 
 STREAMS_NOISE_FACTOR = 10.0
-"""Runs on 2 and 3 CUDA streams against one stream, per history column: at most this many times
+"""Runs on 2, 3 and 4 CUDA streams against one stream, per history column: at most this many times
 the difference between two runs on one stream [-]. A GPU run is not bit-reproducible: the
 absorbing faces' and wheel loads' float32 atomics add in a varying order, and the velocities (and
 the fastener's dashpot force c·v) carry that noise at 1e-3 to 1e-2 of their largest value, the

@@ -59,9 +59,10 @@ class Case:
         force_assembly: "gather" (default: element forces summed per node in a fixed order,
             bit-reproducible on every device) or "atomic" (atomic additions: fewer bytes per step,
             GPU results vary in the last float32 bits run to run); ``SolverConfig.force_assembly``.
-        streams: CUDA streams of a step, 1 to 4 (default 2: the node forces beside the element
-            kernels; 3: also the Prony elements; 4: also the node forces on two streams; the same
-            numbers as 1); ``SolverConfig.streams``.
+        streams: CUDA streams of a step, 1 to 4 (default 4: the node forces on two streams
+            beside the two element groups; 2: the node forces on one stream beside the element
+            kernels; 3: also the Prony elements apart; the same numbers as 1 up to the order of
+            float32 atomic additions); ``SolverConfig.streams``.
         short_spring_entries: springs (and touched nodes) of at most this many entries run one
             thread each, the rest one 32-lane block each (default 8; 0: all on blocks; a speed setting);
             ``SolverConfig.short_spring_entries``.
@@ -109,7 +110,7 @@ class Case:
     hourglass: str = "enhanced"
     safety_factor: float = 0.9
     force_assembly: str = "gather"
-    streams: int = 2
+    streams: int = 4
     short_spring_entries: int = 8
     cpu_threads: int = 1
     preload_method: str = "auto"

@@ -71,15 +71,16 @@ class SolverConfig:
             nodal force buffer with atomics, which moves fewer bytes but makes GPU results vary
             in the last float32 bits from run to run (the order of the additions varies). The CPU
             runs serially, so both are reproducible there.
-        streams: CUDA streams one step's force kernels run on [-], 1 to 4. 1: one after another.
-            2 (default): the node forces (connectors, multi-point springs, absorbing faces, nodal
-            loads, wheel contacts and the vehicle's step: small latency-bound kernels) on a second
-            stream, beside the element kernels, joined before the integrator. 3: also the second
-            element group (elastic and Prony elements are launched as two kernels) on a third
-            stream. 4: also the node forces split over two streams, the connectors and springs on
-            one, the absorbing faces, nodal loads and extensions on the other. The element kernels
-            write their own corners, the node forces add to the nodal buffers with atomics, so
-            the results are the same numbers whatever the count up to the order of those atomic
+        streams: CUDA streams one step's force kernels run on [-], 1 to 4 (default 4, measured
+            fastest on an H100: benchmarks/NOTES.md §33). 1: one after another. 2: the node
+            forces (connectors, multi-point springs, absorbing faces, nodal loads, wheel contacts
+            and the vehicle's step: small latency-bound kernels) on a second stream, beside the
+            element kernels, joined before the integrator. 3: also the second element group
+            (elastic and Prony elements are launched as two kernels) on a third stream. 4: also
+            the node forces split over two streams, the connectors and springs on one, the
+            absorbing faces, nodal loads and extensions on the other. The element kernels write
+            their own corners and the node forces add to the nodal buffers with atomics, so the
+            results are the same numbers whatever the count, up to the order of those atomic
             additions (which varies run to run on CUDA anyway). Effective only on CUDA with the
             ``"gather"`` assembly (:attr:`ExplicitSolver.streams_used`): the CPU has one stream, and
             atomic assembly adds the element forces to the same nodal buffer as the node forces.
@@ -107,7 +108,7 @@ class SolverConfig:
     safety_factor: float = 0.9
     element_block_dim: int = ELEMENT_BLOCK_DIM
     force_assembly: str = "gather"
-    streams: int = 2
+    streams: int = 4
     short_spring_entries: int = 8
     cpu_threads: int = 1
 
