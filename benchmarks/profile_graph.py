@@ -10,8 +10,10 @@ stream), then:
 
 - each launch is replayed ``--repeat`` times in one CUDA graph on one stream: its cost as a node
   of a graph [µs], execution and the gap to the next node;
-- each stream's chain (the side stream's node forces; the device stream's element kernels before
-  the join; the integrator and what follows it) is replayed the same way: the chain alone [µs];
+- each stream's chain before the join (the side streams' node forces and element group; the
+  device stream's element kernels), and the integrator with what follows it, is replayed the same
+  way on one stream: the chain alone [µs]. Replayed alone, a kernel finds more of its data in the
+  L2 cache than in the whole step, so these are lower bounds;
 - the whole step (``solver.step``, a→b, b→a) is captured ``--repeat`` times and replayed, for each
   ``--variants`` entry STREAMS:SHORT (``SolverConfig.streams``, ``short_spring_entries``).
 
@@ -113,18 +115,19 @@ def main(argv=None):
     records = record_step(solver, a, b, control, dt)
     wp.synchronize_device(device)
     main_stream = wp.get_stream(device) if device.is_cuda else None
+    labels = {id(main_stream): "main"}  # side streams numbered in the order they first launch
+    for rec in records:
+        labels.setdefault(id(rec[5]), f"side{len(labels) - 1}")
     kernels = []
     for i, rec in enumerate(records):
         us = 1e6 * graph_time(device, replay([rec]), args.repeat)
-        kernels.append({"order": i, "kernel": rec[1], "stream": "main" if rec[5] is main_stream else "side",
-                        "us": us})
+        kernels.append({"order": i, "kernel": rec[1], "stream": labels[id(rec[5])], "us": us})
         print(f"{i:3d} {kernels[-1]['stream']:5} {rec[1]:60} {us:8.2f} us", flush=True)
     first_post = next(i for i, r in enumerate(records) if r[1].startswith("integrate_nodes"))
-    chains = {
-        "side": [i for i in range(first_post) if records[i][5] is not main_stream],
-        "main_before_join": [i for i in range(first_post) if records[i][5] is main_stream],
-        "after_join": list(range(first_post, len(records))),
-    }
+    chains = {}  # each stream's launches before the join, then everything from the integrator on
+    for i in range(first_post):
+        chains.setdefault(f"{kernels[i]['stream']}_before_join", []).append(i)
+    chains["after_join"] = list(range(first_post, len(records)))
     chain_us = {}
     for name, ids in chains.items():
         chain_us[name] = 1e6 * graph_time(device, replay([records[i] for i in ids]), args.repeat) if ids else 0.0
@@ -150,7 +153,8 @@ def main(argv=None):
            "springs": model.spring_count, "absorbing_faces": model.face_count, "dt_s": dt, "repeat": args.repeat,
            "config": dataclasses.asdict(solver.config), "launches_per_step": len(records),
            "kernels": kernels, "chains": chains, "chains_us": chain_us,
-           "critical_path_estimate_us": max(chain_us["side"], chain_us["main_before_join"]) + chain_us["after_join"],
+           "critical_path_estimate_us": max([v for k, v in chain_us.items() if k != "after_join"], default=0.0)
+           + chain_us["after_join"],
            "steps": steps}
     tag = str(device).replace(":", "")
     out = args.out or f"benchmarks/results/graph_{args.preset}_{args.width}_{tag}.json"
