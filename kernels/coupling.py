@@ -4,7 +4,7 @@ accounting and the moving constant load. The wheel–rail contact itself (point 
 
 import warp as wp
 
-from .vehicle import find_segment, patch_span, point_weight, rail_field, sample_uniform_table
+from .vehicle import find_segment, rail_field, rail_weights, sample_uniform_table
 
 wp.set_module_options({"enable_backward": False})
 
@@ -88,16 +88,7 @@ def vehicle_energy_terms(
     elif k == 1:
         x = xc - half
     # the weights (one search), then the field of sample k
-    seg = int(-1)
-    w = wp.float64(0.0)
-    a = wp.float64(0.0)
-    b = wp.float64(0.0)
-    seg_a = int(0)
-    seg_b = int(-1)
-    if patch_length <= wp.float64(0.0):
-        seg, w = point_weight(rail_top_x, lo, hi, x)
-    else:
-        a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    seg, w, a, b, seg_a, seg_b = rail_weights(rail_top_x, lo, hi, x, patch_length)
     value = wp.float64(0.0)
     if k < 2:
         value = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, x) + rail_field(

@@ -163,12 +163,26 @@ def point_height(rail_top_node: wp.array(dtype=wp.int32), node_u: wp.array(dtype
 
 
 @wp.func
+def rail_weights(rail_top_x: wp.array(dtype=wp.float64), lo: int, hi: int, x: wp.float64,
+                 patch_length: wp.float64):
+    """The weights of the rail-top interpolant at x [m] on the line [lo, hi), one search:
+    (seg, w, a, b, seg_a, seg_b), with (seg, w) of :func:`point_weight` for a point contact
+    (``patch_length`` h <= 0; the span then empty) or the span (a, b, seg_a, seg_b) of
+    :func:`patch_span` for a patch (h > 0 [m]; seg then −1). For :func:`rail_field`."""
+    if patch_length <= wp.float64(0.0):
+        seg, w = point_weight(rail_top_x, lo, hi, x)
+        return seg, w, wp.float64(0.0), wp.float64(0.0), int(0), int(-1)
+    a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, x, patch_length)
+    return int(-1), wp.float64(0.0), a, b, seg_a, seg_b
+
+
+@wp.func
 def rail_field(rail_top_x: wp.array(dtype=wp.float64), rail_top_node: wp.array(dtype=wp.int32),
                field: wp.array(dtype=wp.vec3), seg: int, w: wp.float64, a: wp.float64, b: wp.float64,
                seg_a: int, seg_b: int, patch_length: wp.float64):
-    """Rail-top z of ``field`` (displacement [m] or velocity [m/s]) with the weights of one search:
-    (seg, w) of :func:`point_weight` for a point contact (``patch_length`` h <= 0), the span
-    (a, b, seg_a, seg_b) of :func:`patch_span` for a patch (h > 0 [m]). The value is the linear
+    """Rail-top z of ``field`` (displacement [m] or velocity [m/s]) with the weights of
+    :func:`rail_weights`: (seg, w) for a point contact (``patch_length`` h <= 0), the span
+    (a, b, seg_a, seg_b) for a patch (h > 0 [m]). The value is the linear
     interpolation at the searched x, or its mean over [x − h/2, x + h/2] (the part beyond the line
     counts as a rigid rail, 0); 0 beyond the line's ends."""
     if patch_length <= wp.float64(0.0):
@@ -244,16 +258,7 @@ def eval_wheel_contact(
     lo = rail_top_start[rail]
     hi = rail_top_start[rail + 1]
     # one search for the height and the load (they use the same weights)
-    seg = int(-1)
-    w = wp.float64(0.0)
-    a = wp.float64(0.0)
-    b = wp.float64(0.0)
-    seg_a = int(0)
-    seg_b = int(-1)
-    if patch_length <= wp.float64(0.0):
-        seg, w = point_weight(rail_top_x, lo, hi, xw)
-    else:
-        a, b, seg_a, seg_b = patch_span(rail_top_x, lo, hi, xw, patch_length)
+    seg, w, a, b, seg_a, seg_b = rail_weights(rail_top_x, lo, hi, xw, patch_length)
     z_rail = rail_field(rail_top_x, rail_top_node, node_u, seg, w, a, b, seg_a, seg_b, patch_length)
     r = sample_uniform_table(irregularity_values, rail, irregularity_x0, irregularity_dx, xw)
     delta = z_rail + r - vehicle_q[wheel_dof[c]]
