@@ -34,40 +34,44 @@ def record_probes(
     # State out:
     history: wp.array2d(dtype=wp.float64),
 ):
-    """Columns: time, node displacements (dof), node velocities (dof), element stress
-    components, connector forces (z), multi-point spring forces, then the ``extra`` values
-    (vehicle quantities).
+    """One column per thread (launch with dim = the number of columns, ``extra`` included): time,
+    node displacements (dof), node velocities (dof), element stress components, connector forces
+    (z), multi-point spring forces, then the ``extra`` values (vehicle quantities). The columns are
+    independent loads, so they run side by side rather than as one thread's chain.
 
     Stress probe k is the weighted sum Σ w σ_e[component k] over its elements
     ``probe_hex[probe_hex_start[k]:probe_hex_start[k + 1]]`` (one element of weight 1: that
-    element's value; several: e.g. a recovered point value), summed in float64."""
+    element's value; several: e.g. a recovered point value), summed in float64 in that order."""
+    c = wp.tid()
     row = record_count[0]
     if row >= history.shape[0]:
         return
-    c = int(0)
-    history[row, c] = time[0]
-    c += 1
-    for k in range(probe_node.shape[0]):
-        history[row, c] = wp.float64(node_u[probe_node[k]][probe_node_dof[k]])
-        c += 1
-    for k in range(probe_node.shape[0]):
-        history[row, c] = wp.float64(node_v[probe_node[k]][probe_node_dof[k]])
-        c += 1
-    for k in range(probe_hex_component.shape[0]):
-        acc = wp.float64(0.0)
+    n_node = probe_node.shape[0]
+    n_stress = probe_hex_component.shape[0]
+    n_con = probe_connector.shape[0]
+    k = c - 1  # index within the column's group, shifted below
+    value = wp.float64(0.0)
+    if c == 0:
+        value = time[0]
+    elif k < n_node:
+        value = wp.float64(node_u[probe_node[k]][probe_node_dof[k]])
+    elif k < 2 * n_node:
+        k = k - n_node
+        value = wp.float64(node_v[probe_node[k]][probe_node_dof[k]])
+    elif k < 2 * n_node + n_stress:
+        k = k - 2 * n_node
         for j in range(probe_hex_start[k], probe_hex_start[k + 1]):
-            acc += probe_hex_weight[j] * wp.float64(hex_stress[probe_hex[j]][probe_hex_component[k]])
-        history[row, c] = acc
-        c += 1
-    for k in range(probe_connector.shape[0]):
-        history[row, c] = wp.float64(connector_force[probe_connector[k]][2])
-        c += 1
-    for k in range(probe_spring.shape[0]):
-        history[row, c] = wp.float64(spring_force[probe_spring[k]])
-        c += 1
-    for k in range(extra.shape[0]):
-        history[row, c] = extra[k]
-        c += 1
+            value += probe_hex_weight[j] * wp.float64(hex_stress[probe_hex[j]][probe_hex_component[k]])
+    elif k < 2 * n_node + n_stress + n_con:
+        value = wp.float64(connector_force[probe_connector[k - 2 * n_node - n_stress]][2])
+    elif k < 2 * n_node + n_stress + n_con + probe_spring.shape[0]:
+        value = wp.float64(spring_force[probe_spring[k - 2 * n_node - n_stress - n_con]])
+    else:
+        e = k - 2 * n_node - n_stress - n_con - probe_spring.shape[0]
+        if e >= extra.shape[0]:
+            return
+        value = extra[e]
+    history[row, c] = value
 
 
 @wp.kernel

@@ -133,7 +133,7 @@ class Recorder:
             wp.launch(k_probes.update_envelope, dim=len(self.envelope_hexes),
                       inputs=[self._env_hex, state.hex_stress, self.count],
                       outputs=[self._env_ref, self.envelope], device=self.model.device)
-        wp.launch(k_probes.record_probes, dim=1,
+        wp.launch(k_probes.record_probes, dim=len(self.probes.columns) - len(self.probes.extra_names),
                   inputs=[self._node, self._dof, self._hex_start, self._hex, self._hex_w, self._comp, self._con, self._spring,
                           state.time, state.node_u, state.node_v, state.hex_stress, state.connector_force,
                           state.spring_force, self._empty, self.count],
