@@ -123,7 +123,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
          done; done ;;
     graph) for w in ${PROFILE_WIDTHS:-half full}; do
            timeout "$(cap 150)" python3 benchmarks/profile_graph.py --device cuda:0 --width $w \
-             --variants ${GRAPH_VARIANTS:-2:8 1:8 3:8 4:8} --out $OUT/graph_paper_${w}_cuda0.json 2>&1 | grep -E " us|rror"
+             --variants ${GRAPH_VARIANTS:-4:8 4:8:defer 2:8 2:8:defer} --out $OUT/graph_paper_${w}_cuda0.json 2>&1 | grep -E " us|rror"
          done ;;
     ncu) for m in elastic prony; do
            timeout "$(cap 120)" ${NCU:-$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)} --clock-control none -k regex:"eval_hex8|integrate_nodes" -s 4 -c 2 \

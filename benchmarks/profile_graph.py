@@ -1,7 +1,7 @@
 """Where one captured step of a track case goes, kernel by kernel, without the launch wait.
 
     python benchmarks/profile_graph.py [--device cuda:0] [--preset paper] [--width full]
-                                       [--repeat 100] [--variants 2:8 1:8 3:8 4:8]
+                                       [--repeat 100] [--variants 4:8 4:8:defer ...]
                                        [--set KEY=VALUE ...] [--out benchmarks/results/graph_<preset>_<width>.json]
 
 ``profile_paper.py`` times the kernels launched one by one from Python, so a small kernel's figure
@@ -15,7 +15,9 @@ stream), then:
   way on one stream: the chain alone [µs]. Replayed alone, a kernel finds more of its data in the
   L2 cache than in the whole step, so these are lower bounds;
 - the whole step (``solver.step``, a→b, b→a) is captured ``--repeat`` times and replayed, for each
-  ``--variants`` entry STREAMS:SHORT (``SolverConfig.streams``, ``short_spring_entries``).
+  ``--variants`` entry STREAMS:SHORT[:defer] (``SolverConfig.streams``, ``short_spring_entries``;
+  ``defer``: the first step of each pair defers the extensions' energy account to the second's
+  side stream, as every step of a run's chunk but its last does).
 
 The model starts at rest without the preload: the step's cost does not depend on the values
 (every kernel runs the same instructions; the contact's branch is the only data-dependent one).
@@ -96,8 +98,8 @@ def main(argv=None):
     p.add_argument("--preset", default="paper")
     p.add_argument("--width", default="full", choices=["half", "full"])
     p.add_argument("--repeat", type=int, default=100)
-    p.add_argument("--variants", nargs="*", default=["2:8", "1:8", "3:8", "4:8"],
-                   help="STREAMS:SHORT_SPRING_ENTRIES of each whole-step timing")
+    p.add_argument("--variants", nargs="*", default=["4:8", "4:8:defer", "2:8", "2:8:defer"],
+                   help="STREAMS:SHORT_SPRING_ENTRIES[:defer] of each whole-step timing")
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -135,20 +137,21 @@ def main(argv=None):
               f"(sum of alone {sum(kernels[i]['us'] for i in ids):8.2f})", flush=True)
     steps = []
     for v in args.variants:
-        streams, short = (int(x) for x in v.split(":"))
+        parts = v.split(":")
+        streams, short, defer = int(parts[0]), int(parts[1]), parts[2:] == ["defer"]
         cfg = dataclasses.replace(solver.config, streams=streams, short_spring_entries=short)
         s = ExplicitSolver(model, cfg)
         s.step(a, b, control, dt)
         s.step(b, a, control, dt)
         wp.synchronize_device(device)
 
-        def pair(s=s):
-            s.step(a, b, control, dt)
+        def pair(s=s, defer=defer):
+            s.step(a, b, control, dt, defer_extensions=defer)
             s.step(b, a, control, dt)
         us = 1e6 * graph_time(device, pair, max(1, args.repeat // 2)) / 2
-        steps.append({"streams": streams, "short_spring_entries": short, "streams_used": s.streams_used,
-                      "us_per_step": us})
-        print(f"step streams {streams} short {short}: {us:8.2f} us", flush=True)
+        steps.append({"streams": streams, "short_spring_entries": short, "defer_extensions": defer,
+                      "streams_used": s.streams_used, "us_per_step": us})
+        print(f"step streams {streams} short {short}{' defer' if defer else ''}: {us:8.2f} us", flush=True)
     rec = {"preset": args.preset, "width": args.width, "elements": model.hex_count, "nodes": model.node_count,
            "springs": model.spring_count, "absorbing_faces": model.face_count, "dt_s": dt, "repeat": args.repeat,
            "config": dataclasses.asdict(solver.config), "launches_per_step": len(records),

@@ -504,7 +504,10 @@ def test_contact_loss_over_dip(device):
 def test_coupled_step_is_graph_capturable():
     """On CUDA, a captured pair of coupled steps (track + vehicle + contact + energies) replays
     to the same states as direct launches: step() allocates nothing and never synchronises.
-    Equal to rel 1e-6 (same kernels; only atomic-add order may differ, float32 on the track)."""
+    So does a pair whose first step defers the vehicle's energy account to the second's side
+    stream (``defer_extensions``, as a run's chunks do): a missing wait would show as a stale or
+    half-written vehicle energy or track velocity. Equal to rel 1e-6 (same kernels; only
+    atomic-add order may differ, float32 on the track)."""
     if not wp.is_cuda_available():
         pytest.skip("needs CUDA")
     device = "cuda:0"
@@ -521,6 +524,8 @@ def test_coupled_step_is_graph_capturable():
     veh.preload(sol, a, GRAVITY)
     c, d = m.state(), m.state()
     c.assign(a)
+    e, f = m.state(), m.state()
+    e.assign(a)
     dt = sol.stable_dt()
     for _ in range(100):
         sol.step(a, b, GRAVITY, dt)
@@ -528,11 +533,17 @@ def test_coupled_step_is_graph_capturable():
     with wp.ScopedCapture(device=device) as cap:
         sol.step(c, d, GRAVITY, dt)
         sol.step(d, c, GRAVITY, dt)
+    with wp.ScopedCapture(device=device) as cap_deferred:
+        sol.step(e, f, GRAVITY, dt, defer_extensions=True)
+        sol.step(f, e, GRAVITY, dt)
     for _ in range(100):
         wp.capture_launch(cap.graph)
+        wp.capture_launch(cap_deferred.graph)
     wp.synchronize_device(device)
+    assert sol.streams_used > 1  # the deferred account has a side stream to run on
     for k, v in a.arrays().items():
         ref = v.numpy()
-        np.testing.assert_allclose(c.arrays()[k].numpy(), ref, rtol=1e-6,
-                                   atol=1e-6 * max(np.abs(ref).max(), 1e-30), err_msg=k)
+        for label, s in (("graph", c), ("graph, deferred", e)):
+            np.testing.assert_allclose(s.arrays()[k].numpy(), ref, rtol=1e-6,
+                                       atol=1e-6 * max(np.abs(ref).max(), 1e-30), err_msg=f"{label}: {k}")
     assert a.extensions["vehicle"].x.numpy()[0] == pytest.approx(3.0 + 40.0 * 200 * dt, rel=1e-9)

@@ -324,7 +324,10 @@ class ChunkRunner:
     graph and replayed, so a chunk costs one launch instead of ~20 per step; everything a step
     reads that changes (time, vehicle position, histories) lives in device arrays, so replays
     advance like fresh launches. If the capture fails, the runner warns and launches eagerly.
-    ``__call__(a, b, k)`` returns the (current, spare) states after the chunk.
+    Every step but the chunk's last defers the extensions' energy account to the next step's
+    side stream (``ExplicitSolver.step(defer_extensions=True)``), so a chunk ends joined and
+    its record sees complete states. ``__call__(a, b, k)`` returns the (current, spare) states
+    after the chunk.
     """
 
     def __init__(self, solver, control, dt: float, recorder, graph: bool = True):
@@ -334,8 +337,8 @@ class ChunkRunner:
         self._graphs = {}
 
     def _launch(self, a, b, k):
-        for _ in range(k):
-            self.solver.step(a, b, self.control, self.dt)
+        for i in range(k):  # the extensions' energy account beside the next step's elements, but the last
+            self.solver.step(a, b, self.control, self.dt, defer_extensions=i < k - 1)
             a, b = b, a
         self.recorder.record(a)
         return a, b

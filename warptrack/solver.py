@@ -569,6 +569,7 @@ class ExplicitSolver:
             self._group_side_streams = self._side_streams[1:1 + extra_groups]
             self._fork_events = [wp.Event(d) for _ in range(n_side)]
             self._join_events = [wp.Event(d) for _ in range(n_side)]
+            self._deferred_event = wp.Event(d)  # the integrator done, for a deferred extension advance
         # host threads of a CPU step (SolverConfig.cpu_threads): the pool and the element groups
         # cut into slices (views of the groups' id arrays), made here, once
         self._cpu_pool, self._cpu_slices, self._cpu_node_slices, self._cpu_warm = None, [], [], set()
@@ -706,10 +707,20 @@ class ExplicitSolver:
             ext.advance_with_forces(model, state_in, state_out, control, dt)
 
     # -- one explicit step -------------------------------------------------------------------
-    def step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
+    def step(self, state_in: State, state_out: State, control: Control, dt: float,
+             defer_extensions: bool = False) -> None:
         """Advance from t_n to t_{n+1} = t_n + dt (kernel launches only). The force buffers start
         at zero (the previous step's integration cleared them). On CUDA the element kernels and
-        the node forces run side by side (:attr:`SolverConfig.streams`)."""
+        the node forces run side by side (:attr:`SolverConfig.streams`).
+
+        ``defer_extensions``: on CUDA with side streams, the extensions' ``advance`` (the
+        vehicle's energy account, which needs the new track velocities) is left on the stream of
+        the extensions' forces after the integrator, instead of on the device's stream, so that it
+        runs beside the next step's element kernels; the next step's join waits for it. The next
+        call must then be another ``step`` on ``state_out`` (it writes the buffers that account
+        reads only after its own join). A chunk of steps defers every step but its last
+        (:class:`warptrack.runner.ChunkRunner`), so that each chunk ends joined. The same kernels
+        on the same inputs: the same numbers. Ignored on the CPU (one stream)."""
         model = self.model
         energy = state_out.hex_energy.shape[0] > 0  # which element kernels this step launches
         if self._cpu_pool is not None and energy in self._cpu_warm:
@@ -739,8 +750,15 @@ class ExplicitSolver:
                             self._hex_force_flat)
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
-        for ext in model.extensions.values():
-            ext.advance(model, state_in, state_out, control, dt)
+        if defer_extensions and self._side_streams:
+            side = self._side_streams[-1] if self._split_node_forces else self._side_streams[0]
+            side.wait_stream(wp.get_stream(model.device), event=self._deferred_event)  # after the integrator
+            with wp.ScopedStream(side, sync_enter=False):
+                for ext in model.extensions.values():
+                    ext.advance(model, state_in, state_out, control, dt)
+        else:
+            for ext in model.extensions.values():
+                ext.advance(model, state_in, state_out, control, dt)
 
     def _cpu_step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """A CPU step's force stages and integrator on N host threads (:attr:`SolverConfig.cpu_threads`):
