@@ -8,7 +8,8 @@
 #           CG that stopped at its iteration cap), again with run.preload_method = amg
 #   studies the four studies of section 3 on the paper preset (benchmarks/gpu_studies.sh; all the
 #           time left but $RESERVE_S seconds)
-#   tests   the CUDA test subset
+#   tests   the CUDA test subset (the tests with a cuda device id, and the graph-capture tests that
+#           skip themselves without CUDA)
 #   fine    the fine preset (half model) for mesh convergence
 #   paper_half  the paper preset's half model (its CPU run is in docs/)
 #   blocks  step benchmarks at element-kernel block sizes 64, 128, 256 (SolverConfig.element_block_dim)
@@ -109,7 +110,7 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --set mesh.bottom_cells_z=8 --set mesh.body_cells_z=8 ;;
     paper_half) run_case paper_half 70 --preset paper --width half ;;
     fine) run_case fine_half 150 --preset fine --width half ;;
-    tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda" -p no:cacheprovider \
+    tests) timeout "$(cap ${TEST_TIMEOUT:-120})" python3 -m pytest -q -m "not slow" -k "cuda or graph_capturable" -p no:cacheprovider \
              tests/test_core.py tests/test_static.py tests/test_precision.py tests/test_hourglass.py \
              tests/test_vehicle_model.py tests/test_io.py tests/test_vehicle_track.py tests/test_run.py \
              tests/test_springs.py 2>&1 | tee $OUT/tests_cuda.log | tail -15 ;;

@@ -543,6 +543,8 @@ def test_coupled_step_is_graph_capturable():
     assert sol.streams_used > 1  # the deferred account has a side stream to run on
     for k, v in a.arrays().items():
         ref = v.numpy()
+        if ref.size == 0:  # an array this model does not use (e.g. the connectors')
+            continue
         for label, s in (("graph", c), ("graph, deferred", e)):
             np.testing.assert_allclose(s.arrays()[k].numpy(), ref, rtol=1e-6,
                                        atol=1e-6 * max(np.abs(ref).max(), 1e-30), err_msg=f"{label}: {k}")
