@@ -57,8 +57,9 @@ def vehicle_energy_terms(
     ``ENERGY_SAMPLE_OFFSET`` + 4c + k, contact c: ``contact_samples[c, k]`` = the rail-top surface
     s = u_z + r [m] at x_c + VΔt/2 (k = 0) and at x_c − VΔt/2 (k = 1) at u_n, and the rail-top
     velocity [m/s] at x_c from v_{n−1/2} (k = 2) and v_{n+1/2} (k = 3). The four samples of a
-    contact share a warp and take one path through the search (only the field they read
-    differs), so the warp runs one search chain, not four one after another (§33)."""
+    contact share a warp and run the same search code side by side (at x_c ± VΔt/2 or x_c; they
+    may differ only in loop trip counts), branching only for the field they read, so the warp
+    runs one search chain, not four one after another (§33)."""
     t = wp.tid()
     n = vehicle_q_in.shape[0]
     if t < ENERGY_SAMPLE_OFFSET:

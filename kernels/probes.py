@@ -34,7 +34,8 @@ def record_probes(
     # State out:
     history: wp.array2d(dtype=wp.float64),
 ):
-    """One column per thread (launch with dim = the number of columns, ``extra`` included): time,
+    """One column per thread (launch with dim = the number of columns written: those below, the
+    ``extra`` values included; :class:`warptrack.runner.Recorder` passes none): time,
     node displacements (dof), node velocities (dof), element stress components, connector forces
     (z), multi-point spring forces, then the ``extra`` values (vehicle quantities). The columns are
     independent loads, so they run side by side rather than as one thread's chain.

@@ -161,6 +161,19 @@ def test_case_and_solver_speed_defaults_agree():
         assert getattr(case, key) == getattr(cfg, key), key
 
 
+@pytest.mark.parametrize("streams,groups,plan", [
+    (1, 2, (0, False, 0)), (2, 2, (1, False, 0)), (2, 1, (1, False, 0)), (3, 2, (2, False, 1)),
+    (3, 1, (1, False, 0)), (4, 2, (3, True, 1)), (4, 1, (2, True, 0))])
+def test_stream_plan(streams, groups, plan):
+    """How SolverConfig.streams maps onto a CUDA step (the CPU has one stream, so this is the only
+    CPU check of the CUDA layout): (side streams, node forces split, element groups on side
+    streams). With one element group a third stream has no group to take; with 4 the node
+    forces take two side streams and the second group the third."""
+    from warptrack.solver import stream_plan
+
+    assert stream_plan(streams, groups) == plan
+
+
 def test_force_assembly_is_validated():
     with pytest.raises(ValueError, match="force_assembly"):
         SolverConfig(force_assembly="scatter")

@@ -114,10 +114,11 @@ def _noise_kind(column: str) -> str:
 
 def test_streams_give_the_same_run(device, run_dir, tmp_path):
     """``solver.streams``: the node forces (springs, absorbing faces, wheel contacts) on a side
-    stream beside the element kernels (2, the default), the Prony element group on a third (3) and
-    the node forces split over two streams (4: springs on one; absorbing faces, wheel contacts and
-    the vehicle's step on the other, adding to the nodal buffer with atomics) compute the same
-    numbers as one stream, with and without CUDA graphs, up to the run-to-run
+    stream beside the element kernels (2), the Prony element group on a third (3) and the node
+    forces split over two streams (4, the default: springs on one; absorbing faces, wheel
+    contacts and the vehicle's step on the other, adding to the nodal buffer with atomics; the
+    vehicle's energy account of each step but a chunk's last deferred beside the next step's
+    element kernels) compute the same numbers as one stream, with and without CUDA graphs, up to the run-to-run
     rounding of a GPU (measured here by repeating the one-stream run). The preload is the host's
     exact solve (``run.preload_method = direct``), so that the device CG's varying float32 dot
     products do not add to that noise. The same holds for ``solver.short_spring_entries`` (8, the
@@ -129,7 +130,7 @@ def test_streams_give_the_same_run(device, run_dir, tmp_path):
     writes its own elements' or nodes' outputs and each sum keeps its order."""
     if not wp.get_device(device).is_cuda:
         for label, extra, threads in [("cpu3", ["--set", "solver.streams=3"], 1),
-                                      ("cpu4", ["--set", "solver.streams=4"], 1),
+                                      ("cpu2", ["--set", "solver.streams=2"], 1),
                                       ("cpu_tiled", ["--set", "solver.short_spring_entries=0"], 1),
                                       ("cpu_threads", ["--cpu-threads", "3"], 3)]:
             out = tmp_path / label

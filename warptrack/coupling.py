@@ -25,9 +25,10 @@ forces at u_n: the Hertz contact at (u_n, q_n, x_n) writes the wheel forces into
 of the coupling and their reaction (−q in z plus μ·q·t) into ``node_f_ext`` (so the track's
 external-work counter sees it), split over the two rail-top nodes bracketing each wheel with the
 linear weights that interpolate u_z there (the consistent load; with ``patch_length`` > 0 those
-weights averaged over the contact patch). After the track update,
-:meth:`VehicleCoupling.advance` steps the vehicle (q_n, v_{n−1/2} → q_{n+1}, v_{n+1/2},
-x_{n+1} = x_n + Δt·speed) and accumulates its energies. As for the track's connector forces and
+weights averaged over the contact patch). Right after it, on the same stream and beside the
+track's element kernels, :meth:`VehicleCoupling.advance_with_forces` steps the vehicle (q_n,
+v_{n−1/2} → q_{n+1}, v_{n+1/2}, x_{n+1} = x_n + Δt·speed); after the track update,
+:meth:`VehicleCoupling.advance` accumulates its energies (which need the track's v_{n+1/2}). As for the track's connector forces and
 element energies, ``wheel_force`` / ``wheel_delta`` / the energies stored in state_{n+1} are the
 values at t_n. Nothing allocates or synchronises in a step (CUDA-graph capturable); the speed is
 a device array (:meth:`VehicleCoupling.set_speed` writes it in place).
@@ -437,7 +438,7 @@ class VehicleCoupling:
         self.wheel_rail = i32(s.wheel_rail)
         self.irregularity = f64(self.table[2])
         self.speed = f64([speed])
-        # scratch: contact forces of the current step (eval_forces -> advance)
+        # scratch: contact forces of the current step (eval_forces -> advance_with_forces, advance)
         self._wheel_force = f64(np.zeros(s.contact_count))
         self._wheel_delta = f64(np.zeros(s.contact_count))
         # scratch of the energy account (coupling_kernels.vehicle_energy_terms)

@@ -138,6 +138,19 @@ class SolverConfig:
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
 
+def stream_plan(streams: int, hex_groups: int) -> tuple[int, bool, int]:
+    """How :attr:`SolverConfig.streams` maps onto a CUDA step with ``hex_groups`` element groups:
+    (side streams, node forces split over two of them, element groups on side streams). The node
+    forces take one side stream (two when ``streams`` >= 4), the element groups the device's
+    stream and, while streams are left, one side stream each after the first."""
+    if streams <= 1:
+        return 0, False, 0
+    split = streams >= 4
+    node = 2 if split else 1
+    extra_groups = max(0, min(streams - node, hex_groups) - 1)
+    return node + extra_groups, split, extra_groups
+
+
 def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.array, node_u, node_v,
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
@@ -559,17 +572,15 @@ class ExplicitSolver:
         # Node forces on _side_streams[0] (and the boundary/extension part on the last one with
         # 4 streams), element groups on the device's stream and _side_streams[1 : 1 + extra]
         self._side_streams, self._split_node_forces, self._group_side_streams = [], False, []
+        self._deferred_pending = False  # a deferred extension advance not yet joined (step)
         if d.is_cuda and self.config.force_assembly == "gather":
-            streams = self.config.streams
-            self._split_node_forces = streams >= 4
-            node = 2 if self._split_node_forces else 1
-            extra_groups = max(0, min(streams - node, len(model.hex_groups)) - 1)
-            n_side = node + extra_groups if streams > 1 else 0
+            n_side, self._split_node_forces, extra_groups = stream_plan(self.config.streams, len(model.hex_groups))
             self._side_streams = [wp.Stream(d) for _ in range(n_side)]
             self._group_side_streams = self._side_streams[1:1 + extra_groups]
             self._fork_events = [wp.Event(d) for _ in range(n_side)]
             self._join_events = [wp.Event(d) for _ in range(n_side)]
             self._deferred_event = wp.Event(d)  # the integrator done, for a deferred extension advance
+            self._deferred_join_event = wp.Event(d)  # that advance done (join_deferred)
         # host threads of a CPU step (SolverConfig.cpu_threads): the pool and the element groups
         # cut into slices (views of the groups' id arrays), made here, once
         self._cpu_pool, self._cpu_slices, self._cpu_node_slices, self._cpu_warm = None, [], [], set()
@@ -704,7 +715,9 @@ class ExplicitSolver:
         apply_nodal_loads(model, state_in.time, self.node_f_ext)
         for ext in model.extensions.values():
             ext.eval_forces(model, state_in, control, dt, self.node_f, self.node_f_ext)
-            ext.advance_with_forces(model, state_in, state_out, control, dt)
+            advance_with_forces = getattr(ext, "advance_with_forces", None)  # optional in an extension
+            if advance_with_forces is not None:
+                advance_with_forces(model, state_in, state_out, control, dt)
 
     # -- one explicit step -------------------------------------------------------------------
     def step(self, state_in: State, state_out: State, control: Control, dt: float,
@@ -718,8 +731,8 @@ class ExplicitSolver:
         the extensions' forces after the integrator, instead of on the device's stream, so that it
         runs beside the next step's element kernels; the next step's join waits for it. The next
         call must then be another ``step`` on ``state_out`` (it writes the buffers that account
-        reads only after its own join). A chunk of steps defers every step but its last
-        (:class:`warptrack.runner.ChunkRunner`), so that each chunk ends joined. The same kernels
+        reads only after its own join) or :meth:`join_deferred`. A chunk of steps defers every
+        step but its last (:class:`warptrack.runner.ChunkRunner`), so that each chunk ends joined. The same kernels
         on the same inputs: the same numbers. Ignored on the CPU (one stream)."""
         model = self.model
         energy = state_out.hex_energy.shape[0] > 0  # which element kernels this step launches
@@ -746,19 +759,34 @@ class ExplicitSolver:
                                           group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
                 for side, join in zip(self._side_streams, self._join_events):
                     main.wait_stream(side, event=join)
+                self._deferred_pending = False  # the join waited for it
             integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
                             self._hex_force_flat)
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
         if defer_extensions and self._side_streams:
-            side = self._side_streams[-1] if self._split_node_forces else self._side_streams[0]
+            side = self._extension_stream()
             side.wait_stream(wp.get_stream(model.device), event=self._deferred_event)  # after the integrator
             with wp.ScopedStream(side, sync_enter=False):
                 for ext in model.extensions.values():
                     ext.advance(model, state_in, state_out, control, dt)
+            self._deferred_pending = True
         else:
             for ext in model.extensions.values():
                 ext.advance(model, state_in, state_out, control, dt)
+
+    def _extension_stream(self):
+        """The side stream of the extensions' forces (and of a deferred extension advance)."""
+        return self._side_streams[-1] if self._split_node_forces else self._side_streams[0]
+
+    def join_deferred(self) -> None:
+        """Make the device's stream wait for a deferred extension advance (``step(...,
+        defer_extensions=True)`` not yet followed by a step): call before reading the vehicle's
+        state or energies by any other route, or before ending a graph capture. A no-op when none
+        is pending. :meth:`energies` calls it."""
+        if self._deferred_pending:
+            wp.get_stream(self.model.device).wait_stream(self._extension_stream(), event=self._deferred_join_event)
+            self._deferred_pending = False
 
     def _cpu_step(self, state_in: State, state_out: State, control: Control, dt: float) -> None:
         """A CPU step's force stages and integrator on N host threads (:attr:`SolverConfig.cpu_threads`):
@@ -802,6 +830,7 @@ class ExplicitSolver:
         """
         if not state.track_energy:
             raise ValueError("energies: the state was created with track_energy=False")
+        self.join_deferred()
         he = state.hex_energy.numpy().astype(np.float64)
         hd = state.hex_dissipation.numpy()
         nw = state.node_work.numpy()
