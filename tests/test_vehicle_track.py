@@ -505,8 +505,10 @@ def test_coupled_step_is_graph_capturable():
     """On CUDA, a captured pair of coupled steps (track + vehicle + contact + energies) replays
     to the same states as direct launches: step() allocates nothing and never synchronises.
     So does a pair whose first step defers the vehicle's energy account to the second's side
-    stream (``defer_extensions``, as a run's chunks do): a missing wait would show as a stale or
-    half-written vehicle energy or track velocity. Equal to rel 1e-6 (same kernels; only
+    stream (``defer_extensions``, as a run's chunks do): a capture that ends with the deferred
+    work unjoined fails, and a missing wait can show as a stale vehicle energy or track velocity
+    (a race need not show on a model this small; ``test_run.py::test_streams_give_the_same_run``
+    runs the deferring chunks on the track case). Equal to rel 1e-6 (same kernels; only
     atomic-add order may differ, float32 on the track)."""
     if not wp.is_cuda_available():
         pytest.skip("needs CUDA")
