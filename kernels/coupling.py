@@ -15,7 +15,6 @@ PI64 = wp.constant(wp.float64(3.141592653589793))
 ENERGY_SAMPLE_OFFSET = wp.constant(32)
 
 
-
 @wp.kernel
 def vehicle_energy_terms(
     # Model:

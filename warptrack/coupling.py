@@ -28,9 +28,9 @@ linear weights that interpolate u_z there (the consistent load; with ``patch_len
 weights averaged over the contact patch). Right after it, on the same stream and beside the
 track's element kernels, :meth:`VehicleCoupling.advance_with_forces` steps the vehicle (q_n,
 v_{n−1/2} → q_{n+1}, v_{n+1/2}, x_{n+1} = x_n + Δt·speed); after the track update,
-:meth:`VehicleCoupling.advance` accumulates its energies (which need the track's v_{n+1/2}). As for the track's connector forces and
-element energies, ``wheel_force`` / ``wheel_delta`` / the energies stored in state_{n+1} are the
-values at t_n. Nothing allocates or synchronises in a step (CUDA-graph capturable); the speed is
+:meth:`VehicleCoupling.advance` accumulates its energies (which need the track's v_{n+1/2}). As
+for the track's connector forces and element energies, ``wheel_force`` / ``wheel_delta`` / the
+energies stored in state_{n+1} are the values at t_n. Nothing allocates or synchronises in a step (CUDA-graph capturable); the speed is
 a device array (:meth:`VehicleCoupling.set_speed` writes it in place).
 
 Per-step arrays live in ``state.extensions[name]`` (a :class:`VehicleState`): ``q`` [m, rad]
@@ -727,9 +727,6 @@ class MovingLoad:
                           wp.float64(self.x0), wp.float64(self.speed),
                           wp.float64(self.ramp_time), state_in.time],
                   outputs=[node_f_ext], device=self.device)
-
-    def advance_with_forces(self, model, state_in, state_out, control, dt) -> None:
-        pass
 
     def advance(self, model, state_in, state_out, control, dt) -> None:
         pass

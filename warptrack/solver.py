@@ -732,8 +732,9 @@ class ExplicitSolver:
         runs beside the next step's element kernels; the next step's join waits for it. The next
         call must then be another ``step`` on ``state_out`` (it writes the buffers that account
         reads only after its own join) or :meth:`join_deferred`. A chunk of steps defers every
-        step but its last (:class:`warptrack.runner.ChunkRunner`), so that each chunk ends joined. The same kernels
-        on the same inputs: the same numbers. Ignored on the CPU (one stream)."""
+        step but its last (:class:`warptrack.runner.ChunkRunner`), so that each chunk ends
+        joined. The same kernels on the same inputs: the same numbers. Ignored on the CPU (one
+        stream)."""
         model = self.model
         energy = state_out.hex_energy.shape[0] > 0  # which element kernels this step launches
         if self._cpu_pool is not None and energy in self._cpu_warm:
@@ -749,7 +750,7 @@ class ExplicitSolver:
                 if self._split_node_forces:
                     with wp.ScopedStream(self._side_streams[0], sync_enter=False):
                         self.eval_coupling_forces(state_in, state_out, dt)
-                    with wp.ScopedStream(self._side_streams[-1], sync_enter=False):
+                    with wp.ScopedStream(self._extension_stream(), sync_enter=False):
                         self.eval_boundary_forces(state_in, state_out, control, dt)
                 else:
                     with wp.ScopedStream(self._side_streams[0], sync_enter=False):
