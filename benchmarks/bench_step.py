@@ -29,7 +29,7 @@ from harness import environment, time_steps, write_json  # noqa: E402
 from warptrack.builder import ModelBuilder  # noqa: E402
 from warptrack.materials import Material  # noqa: E402
 from warptrack.model import Control  # noqa: E402
-from warptrack.solver import ELEMENT_BLOCK_DIM, ExplicitSolver, SolverConfig  # noqa: E402
+from warptrack.solver import ELEMENT_BLOCK_DIM, ExplicitSolver, SolverConfig, advance_time  # noqa: E402
 
 
 def build(n_elements: int, material: str, device):
@@ -61,15 +61,19 @@ def copy_bandwidth(device, nbytes=1 << 28) -> float:
 
 
 def element_bytes(model, assembly: str = "gather") -> int:
-    """Compulsory bytes of one element-force pass: per element 8 node ids, the class id and the
-    Prony offset read (40 B) and, with ``assembly="gather"``, 8 corner forces written (96 B);
-    per node u, its remainder and v read once (36 B); Prony histories read and written (2 × 24 B
-    per used slot, :func:`prony_slots_used`); the per-class data (a few hundred classes) stays in cache and is not counted.
-    With ``"atomic"`` the forces are added to the nodal buffer in the L2 cache; that buffer's
-    DRAM traffic is the integrator's (it reads and clears it)."""
-    M, N = model.hex_count, model.node_count
+    """Compulsory bytes of one element-force pass: per element its 8 node ids and class id (36 B),
+    its id from the group's list unless the group is consecutive (4 B), its Prony offset in a
+    Prony group (4 B) and, with ``assembly="gather"``, its 8 corner forces written (96 B); per node
+    u, its remainder and v read once (36 B); Prony histories read and written (2 × 24 B per used
+    slot, :func:`prony_slots_used`); the per-class data (a few hundred classes) stays in cache
+    and is not counted. With ``"atomic"`` the forces are added to the nodal buffer in the L2
+    cache; that buffer's DRAM traffic is the integrator's (it reads and clears it)."""
+    N = model.node_count
     corner = 96 if assembly == "gather" else 0
-    return M * (40 + corner) + N * 36 + prony_slots_used(model) * 24 * 2
+    total = N * 36 + prony_slots_used(model) * 24 * 2
+    for prony, ids, first in model.hex_groups:
+        total += ids.shape[0] * (36 + (4 if first < 0 else 0) + (4 if prony else 0) + corner)
+    return total
 
 
 def prony_slots_used(model) -> int:
@@ -79,14 +83,17 @@ def prony_slots_used(model) -> int:
     return int(3 * terms[np.asarray(model.mesh.hex_material)].sum())
 
 
-def step_bytes(model, assembly: str = "gather") -> int:
+def step_bytes(model, solver, assembly: str = "gather") -> int:
     """Compulsory bytes of a whole step: the element pass, then the integrator: with
     ``assembly="gather"`` the corner forces (96 B) and incidence (32 B) per element and the 4 B
-    start of each node's incidence range; per node mass, free mask, constant force, u, its
-    remainder, v, the two force buffers read and cleared, u, remainder and v written: 4 + 12·13 B."""
+    start of each node's incidence range; per node the mass (4 B), the free-mask byte (1 B), the
+    constant force (12 B), u, its remainder and v read and written (72 B), and each force buffer
+    the integrator gets (``solver.integrator_buffers()``: not empty when something in the model
+    adds to it) read and cleared (24 B each)."""
     M, N = model.hex_count, model.node_count
     gather = M * (96 + 32) + N * 4 if assembly == "gather" else 0
-    return element_bytes(model, assembly) + gather + N * (4 + 12 * 13)
+    buffers = sum(24 for b in solver.integrator_buffers() if b.shape[0] > 0)
+    return element_bytes(model, assembly) + gather + N * (4 + 1 + 12 + 72 + buffers)
 
 
 def main(argv=None):
@@ -99,6 +106,10 @@ def main(argv=None):
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
     p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic"],
                    help="SolverConfig.force_assembly, one row each")
+    p.add_argument("--max-registers", type=int, nargs="+", default=[0],
+                   help="SolverConfig.element_max_registers (0: the compiler's choice), one row each")
+    p.add_argument("--smem-spilling", action="store_true",
+                   help="SolverConfig.element_smem_spilling for the rows with a register cap")
     p.add_argument("--cpu-threads", type=int, nargs="+", default=[1],
                    help="SolverConfig.cpu_threads (CPU device), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
@@ -110,14 +121,16 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material, size, block_dim, assembly, threads in [
-            (m, s, b, a, t) for m in args.materials for s in args.sizes for b in args.block_dims
-            for a in args.assembly for t in args.cpu_threads]:
+    for material, size, block_dim, assembly, threads, regs in [
+            (m, s, b, a, t, r) for m in args.materials for s in args.sizes for b in args.block_dims
+            for a in args.assembly for t in args.cpu_threads for r in args.max_registers]:
         t0 = time.perf_counter()
         model = build(size, material, device)
         t_build = time.perf_counter() - t0
         solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim,
-                                                   force_assembly=assembly, cpu_threads=threads))
+                                                   force_assembly=assembly, cpu_threads=threads,
+                                                   element_max_registers=regs,
+                                                   element_smem_spilling=bool(regs and args.smem_spilling)))
         a, b = model.state(track_energy=False), model.state(track_energy=False)
         a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
         dt = solver.stable_dt()
@@ -139,9 +152,18 @@ def main(argv=None):
             solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
 
         kernel = time_steps(element_pair, device, steps)
+
+        def floor_pair():  # as many launches as a step has, each a single thread: the launch floor
+            for _ in range(launches_per_step):
+                advance_time(model, a, dt, b)
+                advance_time(model, b, dt, a)
+
+        launches_per_step = 1 + len(model.hex_groups)  # the element groups and the integrator
+        floor = time_steps(floor_pair, device, steps)
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
         row = {
             "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
+            "element_max_registers": regs, "element_smem_spilling": solver.config.element_smem_spilling,
             "force_assembly": assembly, "cpu_threads": solver.cpu_threads_used,
             "elements": model.hex_count,
             "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
@@ -149,8 +171,10 @@ def main(argv=None):
             "finite": bool(np.isfinite(a.node_u.numpy()).all()),
         }
         nbytes = element_bytes(model, assembly)
-        sbytes = step_bytes(model, assembly)
+        sbytes = step_bytes(model, solver, assembly)
         row["element_kernel_ms"] = kernel["ms_per_step"]
+        row["launch_floor_ms"] = floor["ms_per_step"]  # a step's launch count of one-thread kernels
+        row["launches_per_step"] = launches_per_step
         row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
         row["element_bytes"] = nbytes
         row["step_bytes"] = sbytes
@@ -161,9 +185,10 @@ def main(argv=None):
             row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
-        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads}  step {1e3 * timing['ms_per_step']:.1f} us  "
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads} "
+              f"regs {regs or '-'}{'s' if solver.config.element_smem_spilling else ''}  step {1e3 * timing['ms_per_step']:.1f} us  "
               f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
-              f"{row['element_kernel_updates_per_s']:.3g}/s", flush=True)
+              f"{row['element_kernel_updates_per_s']:.3g}/s | floor {1e3 * floor['ms_per_step']:.1f} us", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"
     write_json(out, {"benchmark": "bench_step", **env, "results": rows})
 

@@ -72,15 +72,22 @@ def prony_factor(x: float) -> float:
     return (1.0 - wp.exp(-x)) / x
 
 
-def hex8_force_kernel(prony: bool, hourglass: int, energy: bool):
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
+                      max_registers: int = 0, smem_spilling: bool = False):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
     HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
-    accounted). A variant carries only the arithmetic and the live values its case needs, so it
+    accounted); ``consecutive``: the group's ids are consecutive, and the kernel numbers its
+    elements from ``hex_first`` instead of reading ``hex_ids`` (one dependent load less; a
+    branch on the list's length instead made the Prony variant take 168 registers, not 128).
+    A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
-    (benchmarks/NOTES.md §9). Variants are made on first use and cached; each is its own Warp
-    module (compiled once, then loaded from the kernel cache)."""
-    key = (bool(prony), int(hourglass), bool(energy))
+    (benchmarks/NOTES.md §9). ``max_registers`` > 0 caps the registers per thread on CUDA
+    (``__maxnreg__``; what does not fit spills), ``smem_spilling`` lets those spills go to shared
+    memory (CUDA 13 or later); both are ignored on the CPU (benchmarks/NOTES.md §34). Variants
+    are made on first use and cached; each is its own Warp module (compiled once, then loaded
+    from the kernel cache)."""
+    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive), int(max_registers), bool(smem_spilling))
     kernel = _VARIANTS.get(key)
     if kernel is None:
         kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
@@ -90,16 +97,19 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool):
 _VARIANTS = {}
 
 
-def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
+def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False,
+                            MAX_REGISTERS: int = 0, SMEM_SPILLING: bool = False):
     RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
     RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
     STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
     VISCOUS = HOURGLASS == HOURGLASS_VISCOUS
     ENHANCED = HOURGLASS == HOURGLASS_ENHANCED
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(enable_backward=False, module="unique", cuda_max_registers=MAX_REGISTERS or None,
+               enable_cuda_smem_spilling=SMEM_SPILLING or None)
     def eval_hex8_force(
         hex_ids: wp.array(dtype=wp.int32),
+        hex_first: int,
         # Model:
         hex_nodes: wp.array2d(dtype=wp.int32),
         hex_class: wp.array(dtype=wp.int32),
@@ -143,7 +153,8 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
         hex_force_out: wp.array2d(dtype=wp.vec3),
         node_f: wp.array(dtype=wp.vec3),
     ):
-        """Internal force of hexahedron ``hex_ids[tid]`` [N]: written per element corner to
+        """Internal force of hexahedron ``hex_ids[tid]`` (``hex_first`` + tid in a CONSECUTIVE
+        variant, where ``hex_ids`` is not read) [N]: written per element corner to
         ``hex_force_out`` (8, M: corner-major, so that neighbouring threads write neighbouring
         entries) when that array is not empty (the integrator gathers it per node: deterministic,
         no atomics), otherwise subtracted atomically from ``node_f``.
@@ -158,7 +169,11 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool):
         half in this step and half in the next, on v_n; not kept if the array is empty);
         ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
         """
-        e = hex_ids[wp.tid()]
+        e = int(0)
+        if wp.static(CONSECUTIVE):  # the ids are hex_first, hex_first + 1, …: no list to read
+            e = hex_first + wp.tid()
+        else:
+            e = hex_ids[wp.tid()]
         c = hex_class[e]  # elements of identical geometry and material share one class
         mat = class_material[c]
         lam = material_lambda[mat]

@@ -28,7 +28,7 @@ wp.set_module_options({"enable_backward": False})
 def integrate_nodes(
     # Model:
     node_mass: wp.array(dtype=float),
-    node_free: wp.array(dtype=wp.vec3),
+    node_free_code: wp.array(dtype=wp.uint8),
     node_f_const: wp.array(dtype=wp.vec3),
     node_hex_start: wp.array(dtype=wp.int32),
     node_hex_slot: wp.array(dtype=wp.int32),
@@ -44,7 +44,7 @@ def integrate_nodes(
     mass_damping: float,
     dt: float,
     node_start: int,
-    # Scratch (consumed: read, then cleared for the next step's accumulation):
+    # Scratch (consumed: read, then cleared for the next step's accumulation; empty: no forces):
     node_f: wp.array(dtype=wp.vec3),
     node_f_ext: wp.array(dtype=wp.vec3),
     # State out:
@@ -56,23 +56,31 @@ def integrate_nodes(
 ):
     """Advance one node. ``node_work`` holds (external work, mass-damping dissipation) accumulated
     over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} + v_{n+1/2})/2 [J].
-    The force buffers are zeroed after use (saves two memsets per step); node 0's thread
-    advances time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+    The force buffers are zeroed after use (saves two memsets per step); an empty one (a model
+    with nothing that adds to it) is neither read nor cleared. ``node_free_code``: bit d set when
+    DOF d is free. Node 0's thread advances time. A launch takes the nodes ``node_start`` …
+    ``node_start`` + dim − 1."""
     i = node_start + wp.tid()
     if i == 0:
         time_out[0] = time_in[0] + wp.float64(dt)
     m = node_mass[i]
-    free = node_free[i]
+    code = int(node_free_code[i])
+    free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
     v = node_v[i]
-    f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
+    f_ext = node_f_const[i]
+    if node_f_ext.shape[0] > 0:
+        f_ext = node_f_ext[i] + f_ext
+        node_f_ext[i] = wp.vec3(0.0)
+    f_ext = f_ext + m * gravity
     f_damp = -mass_damping * m * v
-    f = node_f[i]
+    f = wp.vec3(0.0)
+    if node_f.shape[0] > 0:
+        f = node_f[i]
+        node_f[i] = wp.vec3(0.0)
     if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
         for k in range(node_hex_start[i], node_hex_start[i + 1]):
             f += hex_force[node_hex_slot[k]]
     a = (f + f_ext + f_damp) / m
-    node_f[i] = wp.vec3(0.0)
-    node_f_ext[i] = wp.vec3(0.0)
     v_new = wp.cw_mul(v + dt * a, free)
     node_v_out[i] = v_new
     u_hi = wp.vec3d(node_u[i]) + wp.vec3d(node_u_lo[i]) + wp.float64(dt) * wp.vec3d(v_new)

@@ -66,6 +66,12 @@ def expand_geometry(geo_c, hex_class):
 TIE_WEIGHT_FLOOR = 1e-12
 
 
+def free_code(node_free: np.ndarray) -> np.ndarray:
+    """The free mask (N, 3) of 1/0 per DOF as one byte per node: bit d set when DOF d is free."""
+    free = np.asarray(node_free) > 0.5
+    return (free[:, 0] * 1 + free[:, 1] * 2 + free[:, 2] * 4).astype(np.uint8)
+
+
 class ModelBuilder:
     """Assembles a :class:`~warptrack.model.Model` on the host, then uploads it."""
 
@@ -384,6 +390,9 @@ class ModelBuilder:
         model.node_x0 = arr(mesh.nodes, wp.vec3)
         model.node_mass = arr(mass, float)
         model.node_free = arr(self._node_free, wp.vec3)
+        # the same mask as one byte per node (bit d: DOF d free), read by the integrator: 1 B instead
+        # of 12 per node and step (benchmarks/NOTES.md §34)
+        model.node_free_code = arr(free_code(self._node_free), wp.uint8)
         model.node_f_const = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.node_u_ref = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.hex_nodes = arr(mesh.hexes.astype(np.int32), wp.int32)
@@ -410,8 +419,12 @@ class ModelBuilder:
         model.class_hourglass_enhanced = arr(hg_blocks[first], wp.mat33)
         model.hex_prony_offset = arr(offset.astype(np.int32), wp.int32)
         # element groups, each launched with its own specialised force kernel (elastic, Prony)
-        model.hex_groups = [(flag, arr(np.flatnonzero(is_prony == flag).astype(np.int32), wp.int32))
-                            for flag in (False, True) if np.any(is_prony == flag)]
+        model.hex_groups = []
+        for flag in (False, True):
+            ids = np.flatnonzero(is_prony == flag)
+            if len(ids):  # a group of consecutive elements is launched without its id list
+                first = int(ids[0]) if ids[-1] - ids[0] == len(ids) - 1 else -1
+                model.hex_groups.append((flag, arr(ids.astype(np.int32), wp.int32), first))
         model.material_lambda = arr(lam, float)
         model.material_mu = arr(mu, float)
         model.material_density = arr(rho, float)

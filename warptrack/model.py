@@ -35,13 +35,15 @@ class Model:
     """Everything about a simulation that does not change from step to step.
 
     Node arrays: ``node_x0`` reference coordinates [m] (N, vec3); ``node_mass`` lumped mass [kg] (N);
-    ``node_free`` 1/0 per DOF (N, vec3); ``node_f_const`` constant nodal force [N] (N, vec3);
+    ``node_free`` 1/0 per DOF (N, vec3) and ``node_free_code`` the same as one byte (N, uint8;
+    bit d set: DOF d free; the integrator's copy, made with ``node_free`` at finalize); ``node_f_const`` constant nodal force [N] (N, vec3);
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3).
     Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_class`` (M) the element's class;
     ``hex_prony_offset`` the element's index p among the Prony elements (M, −1 if elastic): its
     history slot j is entry j·``prony_stride`` + p of State.hex_prony (slot-major);
-    ``hex_groups`` [(has Prony terms, element ids)] splits the elements between the specialised
-    force kernels (kernels/hex8.py). Elements of identical geometry and
+    ``hex_groups`` [(has Prony terms, element ids, first)] splits the elements between the
+    specialised force kernels (kernels/hex8.py); ``first`` is the first id when the ids are
+    consecutive (the kernel then numbers them itself and skips the list), else −1. Elements of identical geometry and
     material share a class (``class_count`` K): ``class_b`` mean gradients [1/m] (K, 8, vec3);
     ``class_gamma`` hourglass vectors (K, 8, vec4); ``class_volume`` [m³]; ``class_length`` [m];
     ``class_material`` (K); ``class_hourglass_stiffness`` k_hg [N/m], ``class_hourglass_damping``
@@ -69,7 +71,7 @@ class Model:
         self.materials: list[Material] = []
         self.prony_history_count = 0
         self.prony_stride = 0
-        self.hex_groups: list = []  # (has Prony terms, element ids): one force kernel launch each
+        self.hex_groups: list = []  # (has Prony terms, element ids, first or -1): one force kernel launch each
         self.extensions: dict = {}
 
     # counts -------------------------------------------------------------------------------

@@ -65,6 +65,13 @@ class SolverConfig:
         safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
         element_block_dim: CUDA threads per block of the element-force kernel, a multiple of 32 in
             [32, 1024] (default :data:`ELEMENT_BLOCK_DIM`).
+        element_max_registers: registers per thread the element-force kernels may use on CUDA
+            [-]: 0 (default) leaves it to the compiler (96 for the elastic kernel, 128–168 with
+            Prony terms on sm_90), an integer in [32, 255] caps it (``__maxnreg__``); what no
+            longer fits spills to local memory. Fewer registers, more threads in flight
+            (benchmarks/NOTES.md §34). Ignored on the CPU; the same arithmetic either way.
+        element_smem_spilling: with a cap, let the spills go to shared memory instead (CUDA 13
+            or later; default False). Ignored on the CPU.
         force_assembly: how the element forces reach the nodes: ``"gather"`` (default) writes
             them per element corner and the integrator sums each node's corners in a fixed order,
             so results are bit-identical run to run on every device; ``"atomic"`` adds them to the
@@ -107,6 +114,8 @@ class SolverConfig:
     bulk_quadratic: float = 1.2
     safety_factor: float = 0.9
     element_block_dim: int = ELEMENT_BLOCK_DIM
+    element_max_registers: int = 0
+    element_smem_spilling: bool = False
     force_assembly: str = "gather"
     streams: int = 4
     short_spring_entries: int = 8
@@ -124,6 +133,11 @@ class SolverConfig:
         b = self.element_block_dim
         if not (isinstance(b, int) and 32 <= b <= 1024 and b % 32 == 0):
             raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
+        r = self.element_max_registers
+        if not (isinstance(r, int) and not isinstance(r, bool) and (r == 0 or 32 <= r <= 255)):
+            raise ValueError(f"element_max_registers = {r!r} is not 0 or an integer in [32, 255]")
+        if not isinstance(self.element_smem_spilling, bool):
+            raise ValueError(f"element_smem_spilling = {self.element_smem_spilling!r} is not a bool")
         if self.force_assembly not in FORCE_ASSEMBLY_MODES:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
         if not (isinstance(self.streams, int) and self.streams in STREAM_COUNTS):
@@ -155,15 +169,17 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None):
+                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None,
+                     max_registers: int = 0, smem_spilling: bool = False):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
     is the displacement's remainder, or None for a plain float32 field. ``group_streams``: a CUDA
     stream per element group (None: the device's current stream for all). ``groups``: the
-    element groups [(has Prony terms, element ids)] to launch (None: ``model.hex_groups``, all
-    of them; a slice of a group's ids computes those elements only)."""
+    element groups [(has Prony terms, element ids, first)] to launch (None: ``model.hex_groups``,
+    all of them; a slice of a group's ids computes those elements only; ``first`` ≥ 0: the ids
+    are first, first + 1, …, and the kernel numbers them without reading the list)."""
     if hex_force is None:
         hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
@@ -172,12 +188,12 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     if model.hex_count == 0:
         return
     energy = energy_out.shape[0] > 0
-    for g, (prony, ids) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
+    for g, (prony, ids, first) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
-            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy),
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, max_registers, smem_spilling),
             dim=ids.shape[0],
             inputs=[
-                ids, model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
+                ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
                 model.class_volume, model.class_length, model.class_material, hourglass_coeff,
                 model.class_hourglass_enhanced,
                 model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
@@ -349,14 +365,15 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
                     state_out: State, hex_force_corners, nodes: tuple[int, int] | None = None):
     """Central-difference update of all nodes and of the time, gathering the element forces from
-    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step.
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step (an
+    empty one is skipped: :meth:`ExplicitSolver.integrator_buffers`).
     ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0)."""
     first, end = (0, model.node_count) if nodes is None else nodes
     wp.launch(
         k_integrate.integrate_nodes,
         dim=end - first,
         inputs=[
-            model.node_mass, model.node_free, model.node_f_const, model.node_hex_start,
+            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_start,
             model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
@@ -548,6 +565,8 @@ class ExplicitSolver:
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
         _empty(model, (0, 8), wp.vec3)
+        _empty(model, 0, wp.vec3)
+        _empty(model, 0, wp.int32)
         _empty(model, 0, float)
         if self.config.force_assembly == "gather":
             self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
@@ -589,8 +608,9 @@ class ExplicitSolver:
             def cuts(count):
                 c = np.linspace(0, count, n + 1).round().astype(int)
                 return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:]) if b > a]
-            for prony, ids in model.hex_groups:
-                self._cpu_slices += [[(prony, ids[a:b])] for a, b in cuts(ids.shape[0])]
+            for prony, ids, first in model.hex_groups:
+                self._cpu_slices += [[(prony, ids[a:b], first + a if first >= 0 else -1)]
+                                     for a, b in cuts(ids.shape[0])]
             self._cpu_node_slices = cuts(N)
             self._cpu_pool = ThreadPoolExecutor(max_workers=n - 1, thread_name_prefix="warptrack-step")
             weakref.finalize(self, self._cpu_pool.shutdown, wait=False)
@@ -668,6 +688,7 @@ class ExplicitSolver:
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
             block_dim=cfg.element_block_dim, group_streams=group_streams, groups=groups,
+            max_registers=cfg.element_max_registers, smem_spilling=cfg.element_smem_spilling,
         )
 
     def eval_springs(self, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out, energy_out, rate_out,
@@ -761,7 +782,7 @@ class ExplicitSolver:
                 for side, join in zip(self._side_streams, self._join_events):
                     main.wait_stream(side, event=join)
                 self._deferred_pending = False  # the join waited for it
-            integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
+            integrate_nodes(model, state_in, *self.integrator_buffers(), control, dt, state_out,
                             self._hex_force_flat)
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
@@ -775,6 +796,20 @@ class ExplicitSolver:
         else:
             for ext in model.extensions.values():
                 ext.advance(model, state_in, state_out, control, dt)
+
+    def integrator_buffers(self) -> tuple[wp.array, wp.array]:
+        """(``node_f``, ``node_f_ext``) as the integrator gets them: a buffer nothing in the model
+        adds to is passed empty, so that the integrator neither reads nor clears its 24 B per node
+        (benchmarks/NOTES.md §34). ``node_f`` takes the connectors, multi-point springs, absorbing
+        faces, extensions and atomic element assembly; ``node_f_ext`` the nodal loads and the
+        extensions. Decided at each call from the model's counts (host only, no sync), so an
+        extension added after the solver was made is seen."""
+        m = self.model
+        empty = _empty(m, 0, wp.vec3)
+        internal = (m.connector_count or m.spring_count or m.face_count or m.extensions
+                    or self.config.force_assembly != "gather")
+        external = m.load_count or m.extensions
+        return (self.node_f if internal else empty), (self.node_f_ext if external else empty)
 
     def _extension_stream(self):
         """The side stream of the extensions' forces (and of a deferred extension advance)."""
@@ -796,7 +831,7 @@ class ExplicitSolver:
         self._cpu_share([partial(self.eval_node_forces, state_in, state_out, control, dt)]
                         + [partial(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
                                    None, groups) for groups in self._cpu_slices])
-        self._cpu_share([partial(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
+        self._cpu_share([partial(integrate_nodes, self.model, state_in, *self.integrator_buffers(), control, dt,
                                  state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices])
 
     def _cpu_share(self, tasks: list) -> None:
@@ -867,7 +902,8 @@ class ExplicitSolver:
         hg_mode = k_hex8.HOURGLASS_STIFFNESS if self.config.hourglass == "viscous" else self.hourglass_mode
         eval_hex8_forces(model, hg_mode, self.hourglass_coefficients(False), u, du, prony_in, self._empty_vec3d,
                          dt, 1.0, 0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
-                         self._empty_vec6, out, node_u_lo=u_lo)
+                         self._empty_vec6, out, node_u_lo=u_lo, max_registers=self.config.element_max_registers,
+                         smem_spilling=self.config.element_smem_spilling)
         eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
         self.eval_springs(u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force, self._empty_vec2d,
                           self._empty_float, out, u_lo)
