@@ -85,13 +85,13 @@ def prony_slots_used(model) -> int:
 
 def step_bytes(model, solver, assembly: str = "gather") -> int:
     """Compulsory bytes of a whole step: the element pass, then the integrator: with
-    ``assembly="gather"`` the corner forces (96 B) and incidence (32 B) per element and the 4 B
-    start of each node's incidence range; per node the mass (4 B), the free-mask byte (1 B), the
+    ``assembly="gather"`` the corner forces (96 B per element) and each node's K incidence slots
+    (4 B each, K = Model.node_hex_slots' first dimension, padded with −1); per node the mass (4 B), the free-mask byte (1 B), the
     constant force (12 B), u, its remainder and v read and written (72 B), and each force buffer
     the integrator gets (``solver.integrator_buffers()``: not empty when something in the model
     adds to it) read and cleared (24 B each)."""
     M, N = model.hex_count, model.node_count
-    gather = M * (96 + 32) + N * 4 if assembly == "gather" else 0
+    gather = M * 96 + N * 4 * model.node_hex_slots.shape[0] if assembly == "gather" else 0
     buffers = sum(24 for b in solver.integrator_buffers() if b.shape[0] > 0)
     return element_bytes(model, assembly) + gather + N * (4 + 1 + 12 + 72 + buffers)
 
@@ -106,10 +106,6 @@ def main(argv=None):
                    help="element kernel threads per block (SolverConfig.element_block_dim), one row each")
     p.add_argument("--assembly", nargs="+", default=["gather"], choices=["gather", "atomic"],
                    help="SolverConfig.force_assembly, one row each")
-    p.add_argument("--max-registers", type=int, nargs="+", default=[0],
-                   help="SolverConfig.element_max_registers (0: the compiler's choice), one row each")
-    p.add_argument("--smem-spilling", action="store_true",
-                   help="SolverConfig.element_smem_spilling for the rows with a register cap")
     p.add_argument("--cpu-threads", type=int, nargs="+", default=[1],
                    help="SolverConfig.cpu_threads (CPU device), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
@@ -121,16 +117,14 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material, size, block_dim, assembly, threads, regs in [
-            (m, s, b, a, t, r) for m in args.materials for s in args.sizes for b in args.block_dims
-            for a in args.assembly for t in args.cpu_threads for r in args.max_registers]:
+    for material, size, block_dim, assembly, threads in [
+            (m, s, b, a, t) for m in args.materials for s in args.sizes for b in args.block_dims
+            for a in args.assembly for t in args.cpu_threads]:
         t0 = time.perf_counter()
         model = build(size, material, device)
         t_build = time.perf_counter() - t0
         solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim,
-                                                   force_assembly=assembly, cpu_threads=threads,
-                                                   element_max_registers=regs,
-                                                   element_smem_spilling=bool(regs and args.smem_spilling)))
+                                                   force_assembly=assembly, cpu_threads=threads))
         a, b = model.state(track_energy=False), model.state(track_energy=False)
         a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
         dt = solver.stable_dt()
@@ -163,7 +157,6 @@ def main(argv=None):
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
         row = {
             "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
-            "element_max_registers": regs, "element_smem_spilling": solver.config.element_smem_spilling,
             "force_assembly": assembly, "cpu_threads": solver.cpu_threads_used,
             "elements": model.hex_count,
             "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
@@ -185,8 +178,7 @@ def main(argv=None):
             row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
-        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads} "
-              f"regs {regs or '-'}{'s' if solver.config.element_smem_spilling else ''}  step {1e3 * timing['ms_per_step']:.1f} us  "
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads}  step {1e3 * timing['ms_per_step']:.1f} us  "
               f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
               f"{row['element_kernel_updates_per_s']:.3g}/s | floor {1e3 * floor['ms_per_step']:.1f} us", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"

@@ -40,9 +40,6 @@
 #           $OUT/results<k>.tgz (a call returns at most 8 files; done at the end anyway when more are left)
 #   ncu     Nsight Compute on the element and integrator kernels at $NCU_SIZE elements (default 1M)
 #           for each of $NCU_MATERIALS (default "elastic prony"): the text report under $OUT/ncu_*.txt
-#   regs    step benchmarks ($REG_SIZES, default 100k and 1M; elastic and Prony; $BENCH_STEPS steps, default 2000) at each
-#           SolverConfig.element_max_registers of $MAX_REGS (default "0 88 80"; 0: the compiler's
-#           choice), then at each of $SMEM_REGS (default 80) with element_smem_spilling
 # Results under $OUT.
 set -x
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/wpcache
@@ -134,12 +131,6 @@ for part in ${PARTS:-bench coarse paper tests fine}; do
              --set full python3 benchmarks/profile_kernels.py --device cuda:0 --size ${NCU_SIZE:-1000000} --material $m \
              > $OUT/ncu_${m}_${NCU_SIZE:-1000000}.txt 2>&1; tail -5 $OUT/ncu_${m}_${NCU_SIZE:-1000000}.txt
          done ;;
-    regs) timeout "$(cap 200)" python3 benchmarks/bench_step.py --device cuda:0 --sizes ${REG_SIZES:-100000 1000000} \
-             --materials elastic prony --max-registers ${MAX_REGS:-0 88 80} --steps ${BENCH_STEPS:-2000} \
-             --out $OUT/step_regs_cuda0.json 2>&1 | grep -E "elements|rror"
-          timeout "$(cap 120)" python3 benchmarks/bench_step.py --device cuda:0 --sizes ${REG_SIZES:-100000 1000000} \
-             --materials elastic prony --max-registers ${SMEM_REGS:-80} --smem-spilling --steps ${BENCH_STEPS:-2000} \
-             --out $OUT/step_regs_smem_cuda0.json 2>&1 | grep -E "elements|rror" ;;
     *) echo "unknown part $part" ;;
   esac
 done

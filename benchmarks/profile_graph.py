@@ -125,7 +125,7 @@ def main(argv=None):
         us = 1e6 * graph_time(device, replay([rec]), args.repeat)
         kernels.append({"order": i, "kernel": rec[1], "stream": labels[id(rec[5])], "us": us})
         print(f"{i:3d} {kernels[-1]['stream']:5} {rec[1]:60} {us:8.2f} us", flush=True)
-    first_post = next(i for i, r in enumerate(records) if r[1].startswith("integrate_nodes"))
+    first_post = next(i for i, r in enumerate(records) if r[1].endswith("integrate_nodes"))
     chains = {}  # each stream's launches before the join, then everything from the integrator on
     for i in range(first_post):
         chains.setdefault(f"{kernels[i]['stream']}_before_join", []).append(i)

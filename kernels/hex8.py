@@ -72,8 +72,7 @@ def prony_factor(x: float) -> float:
     return (1.0 - wp.exp(-x)) / x
 
 
-def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
-                      max_registers: int = 0, smem_spilling: bool = False):
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
     HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
@@ -82,12 +81,10 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bo
     branch on the list's length instead made the Prony variant take 168 registers, not 128).
     A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
-    (benchmarks/NOTES.md §9). ``max_registers`` > 0 caps the registers per thread on CUDA
-    (``__maxnreg__``; what does not fit spills), ``smem_spilling`` lets those spills go to shared
-    memory (CUDA 13 or later); both are ignored on the CPU (benchmarks/NOTES.md §34). Variants
-    are made on first use and cached; each is its own Warp module (compiled once, then loaded
-    from the kernel cache)."""
-    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive), int(max_registers), bool(smem_spilling))
+    (benchmarks/NOTES.md §9; capping them spills and was slower, §34). Variants are made on
+    first use and cached; each is its own Warp module (compiled once, then loaded from the
+    kernel cache)."""
+    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive))
     kernel = _VARIANTS.get(key)
     if kernel is None:
         kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
@@ -97,16 +94,14 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bo
 _VARIANTS = {}
 
 
-def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False,
-                            MAX_REGISTERS: int = 0, SMEM_SPILLING: bool = False):
+def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False):
     RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
     RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
     STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
     VISCOUS = HOURGLASS == HOURGLASS_VISCOUS
     ENHANCED = HOURGLASS == HOURGLASS_ENHANCED
 
-    @wp.kernel(enable_backward=False, module="unique", cuda_max_registers=MAX_REGISTERS or None,
-               enable_cuda_smem_spilling=SMEM_SPILLING or None)
+    @wp.kernel(enable_backward=False, module="unique")
     def eval_hex8_force(
         hex_ids: wp.array(dtype=wp.int32),
         hex_first: int,

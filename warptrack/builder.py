@@ -72,6 +72,22 @@ def free_code(node_free: np.ndarray) -> np.ndarray:
     return (free[:, 0] * 1 + free[:, 1] * 2 + free[:, 2] * 4).astype(np.uint8)
 
 
+def incidence_slots(hexes: np.ndarray, node_count: int) -> np.ndarray:
+    """Node → element-corner incidence padded to a fixed width: (K, N) int32, K the largest number
+    of corners at one node (at least 1); column n lists the slots a·M + e of the corners (e, a)
+    at node n in increasing e·8 + a, then −1."""
+    M = hexes.shape[0]
+    corner_node = np.asarray(hexes, dtype=np.int64).ravel()
+    order = np.argsort(corner_node, kind="stable")  # flat corners e·8 + a, grouped by node
+    count = np.bincount(corner_node, minlength=node_count)
+    start = np.concatenate([[0], np.cumsum(count)])
+    node = corner_node[order]
+    rank = np.arange(len(order)) - start[node]
+    slots = np.full((max(1, int(count.max(initial=0))), node_count), -1, dtype=np.int32)
+    slots[rank, node] = (order % 8) * M + order // 8
+    return slots
+
+
 class ModelBuilder:
     """Assembles a :class:`~warptrack.model.Model` on the host, then uploads it."""
 
@@ -396,16 +412,13 @@ class ModelBuilder:
         model.node_f_const = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.node_u_ref = wp.zeros(mesh.node_count, dtype=wp.vec3, device=d)
         model.hex_nodes = arr(mesh.hexes.astype(np.int32), wp.int32)
-        # node -> element-corner incidence (CSR): the integrator gathers element forces per node
-        corner_node = mesh.hexes.ravel()
-        order = np.argsort(corner_node, kind="stable")
-        start = np.zeros(mesh.node_count + 1, dtype=np.int64)
-        np.add.at(start, corner_node + 1, 1)
-        model.node_hex_start = arr(np.cumsum(start).astype(np.int32), wp.int32)
-        # the corner forces are stored corner-major, (8, M): corner a of element e at a·M + e, so
-        # that a warp's threads write neighbouring entries (benchmarks/NOTES.md §9)
-        slot = (order % 8) * mesh.hexes.shape[0] + order // 8
-        model.node_hex_slot = arr(slot.astype(np.int32), wp.int32)
+        # node -> element-corner incidence: the integrator gathers element forces per node. The
+        # corner forces are stored corner-major, (8, M): corner a of element e at a·M + e, so that
+        # a warp's threads write neighbouring entries (benchmarks/NOTES.md §9). Each node's slots
+        # (in the order of e·8 + a) are padded with −1 to the largest incidence K, slot-major
+        # (K, N), so that the integrator's loop has a fixed length and issues its loads at once
+        # (benchmarks/NOTES.md §34)
+        model.node_hex_slots = arr(incidence_slots(mesh.hexes, mesh.node_count), wp.int32)
         gamma_t = np.transpose(geo.gamma, (0, 2, 1))
         model.class_count = len(first)
         model.hex_class = arr(hex_class.astype(np.int32), wp.int32)

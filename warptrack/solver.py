@@ -65,13 +65,6 @@ class SolverConfig:
         safety_factor: fraction of the stable time step used by :meth:`ExplicitSolver.stable_dt` [-].
         element_block_dim: CUDA threads per block of the element-force kernel, a multiple of 32 in
             [32, 1024] (default :data:`ELEMENT_BLOCK_DIM`).
-        element_max_registers: registers per thread the element-force kernels may use on CUDA
-            [-]: 0 (default) leaves it to the compiler (96 for the elastic kernel, 128–168 with
-            Prony terms on sm_90), an integer in [32, 255] caps it (``__maxnreg__``); what no
-            longer fits spills to local memory. Fewer registers, more threads in flight
-            (benchmarks/NOTES.md §34). Ignored on the CPU; the same arithmetic either way.
-        element_smem_spilling: with a cap, let the spills go to shared memory instead (CUDA 13
-            or later; default False). Ignored on the CPU.
         force_assembly: how the element forces reach the nodes: ``"gather"`` (default) writes
             them per element corner and the integrator sums each node's corners in a fixed order,
             so results are bit-identical run to run on every device; ``"atomic"`` adds them to the
@@ -114,8 +107,6 @@ class SolverConfig:
     bulk_quadratic: float = 1.2
     safety_factor: float = 0.9
     element_block_dim: int = ELEMENT_BLOCK_DIM
-    element_max_registers: int = 0
-    element_smem_spilling: bool = False
     force_assembly: str = "gather"
     streams: int = 4
     short_spring_entries: int = 8
@@ -133,11 +124,6 @@ class SolverConfig:
         b = self.element_block_dim
         if not (isinstance(b, int) and 32 <= b <= 1024 and b % 32 == 0):
             raise ValueError(f"element_block_dim = {b!r} is not a multiple of 32 in [32, 1024]")
-        r = self.element_max_registers
-        if not (isinstance(r, int) and not isinstance(r, bool) and (r == 0 or 32 <= r <= 255)):
-            raise ValueError(f"element_max_registers = {r!r} is not 0 or an integer in [32, 255]")
-        if not isinstance(self.element_smem_spilling, bool):
-            raise ValueError(f"element_smem_spilling = {self.element_smem_spilling!r} is not a bool")
         if self.force_assembly not in FORCE_ASSEMBLY_MODES:
             raise ValueError(f"force_assembly = {self.force_assembly!r} is not one of {list(FORCE_ASSEMBLY_MODES)}")
         if not (isinstance(self.streams, int) and self.streams in STREAM_COUNTS):
@@ -169,8 +155,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None,
-                     max_registers: int = 0, smem_spilling: bool = False):
+                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
@@ -190,7 +175,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     energy = energy_out.shape[0] > 0
     for g, (prony, ids, first) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
-            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, max_registers, smem_spilling),
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0),
             dim=ids.shape[0],
             inputs=[
                 ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
@@ -370,11 +355,10 @@ def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: 
     ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0)."""
     first, end = (0, model.node_count) if nodes is None else nodes
     wp.launch(
-        k_integrate.integrate_nodes,
+        k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0]),
         dim=end - first,
         inputs=[
-            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_start,
-            model.node_hex_slot, hex_force_corners,
+            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_slots, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
         ],
@@ -688,7 +672,6 @@ class ExplicitSolver:
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
             block_dim=cfg.element_block_dim, group_streams=group_streams, groups=groups,
-            max_registers=cfg.element_max_registers, smem_spilling=cfg.element_smem_spilling,
         )
 
     def eval_springs(self, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out, energy_out, rate_out,
@@ -902,8 +885,7 @@ class ExplicitSolver:
         hg_mode = k_hex8.HOURGLASS_STIFFNESS if self.config.hourglass == "viscous" else self.hourglass_mode
         eval_hex8_forces(model, hg_mode, self.hourglass_coefficients(False), u, du, prony_in, self._empty_vec3d,
                          dt, 1.0, 0.0, 0.0, 0, prony_out, self._empty_vec2, self._empty_vec3d,
-                         self._empty_vec6, out, node_u_lo=u_lo, max_registers=self.config.element_max_registers,
-                         smem_spilling=self.config.element_smem_spilling)
+                         self._empty_vec6, out, node_u_lo=u_lo)
         eval_connector_forces(model, u, du, self._empty_vec2d, 0.0, 0, self._empty_vec3, self._empty_vec2d, out)
         self.eval_springs(u, du, self._empty_vec2d, self._empty_float, 0.0, 0, self._spring_force, self._empty_vec2d,
                           self._empty_float, out, u_lo)
