@@ -26,10 +26,11 @@ wp.set_module_options({"enable_backward": False})
 
 def integrate_nodes_kernel(incidence: int):
     """The node integrator for a model whose nodes have at most ``incidence`` element corners
-    each (the first dimension of Model.node_hex_slots). Its gather loop has that fixed length, so
-    it is unrolled and every slot and force load can be issued at once, where a loop over a CSR
-    range had its loads wait on one another (benchmarks/NOTES.md §34). Made on first use and
-    cached, one Warp module each."""
+    each, listed in the padded layout (the first dimension of Model.node_hex_slots): its gather
+    loop has that fixed length, so it is unrolled and every slot and force load can be issued at
+    once. ``incidence`` = 0: the CSR layout (Model.node_hex_start / node_hex_slot), a loop over
+    each node's range (benchmarks/NOTES.md §34). Made on first use and cached, one Warp module
+    each."""
     kernel = _INTEGRATORS.get(int(incidence))
     if kernel is None:
         kernel = _INTEGRATORS[int(incidence)] = _make_integrate_nodes(int(incidence))
@@ -47,6 +48,8 @@ def _make_integrate_nodes(K: int):
         node_free_code: wp.array(dtype=wp.uint8),
         node_f_const: wp.array(dtype=wp.vec3),
         node_hex_slots: wp.array2d(dtype=wp.int32),
+        node_hex_start: wp.array(dtype=wp.int32),
+        node_hex_slot: wp.array(dtype=wp.int32),
         hex_force: wp.array(dtype=wp.vec3),
         # State in:
         node_u: wp.array(dtype=wp.vec3),
@@ -74,8 +77,9 @@ def _make_integrate_nodes(K: int):
         v_{n+1/2})/2 [J]. The force buffers are zeroed after use (saves two memsets per step);
         an empty one (a model with nothing that adds to it) is neither read nor cleared.
         ``node_free_code``: bit d set when DOF d is free. ``node_hex_slots[k, i]``: the k-th
-        corner entry of node i in ``hex_force`` (−1: none). Node 0's thread advances time. A
-        launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+        corner entry of node i in ``hex_force`` (−1: none), or with K = 0 the entries
+        ``node_hex_slot[node_hex_start[i]:node_hex_start[i + 1]]``. Node 0's thread advances
+        time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
         i = node_start + wp.tid()
         if i == 0:
             time_out[0] = time_in[0] + wp.float64(dt)
@@ -94,10 +98,14 @@ def _make_integrate_nodes(K: int):
             f = node_f[i]
             node_f[i] = wp.vec3(0.0)
         if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
-            for k in range(wp.static(K)):
-                s = node_hex_slots[k, i]
-                if s >= 0:
-                    f += hex_force[s]
+            if wp.static(K > 0):
+                for k in range(wp.static(K)):
+                    s = node_hex_slots[k, i]
+                    if s >= 0:
+                        f += hex_force[s]
+            else:
+                for k in range(node_hex_start[i], node_hex_start[i + 1]):
+                    f += hex_force[node_hex_slot[k]]
         free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
         f_ext = f_ext + m * gravity
         f_damp = -mass_damping * m * v

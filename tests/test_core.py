@@ -149,6 +149,54 @@ def test_atomic_and_gather_assembly_agree(device):
     np.testing.assert_allclose(ua, ug, rtol=0, atol=ASSEMBLY_ATOL * np.abs(ug).max())
 
 
+def test_incidence_layouts_agree(device):
+    """The integrator's two incidence layouts (Model.node_hex_slots padded to the largest
+    incidence, or the CSR node_hex_start/node_hex_slot; the builder keeps the smaller) list each
+    node's corners in the same order, so a vibrating cantilever under gravity moves by the same
+    bits with either (same kernels, same summation order: no tolerance). The layout helpers are
+    checked against each other too, and a thin beam's model takes the CSR layout (many nodes of
+    low incidence) while a big cube's takes the padded one (8N ≤ 8M + N + 1 entries)."""
+    from warptrack.builder import incidence_csr, incidence_slots
+
+    out = {}
+    for layout in ("padded", "csr"):
+        model, _, tip = V.cantilever((20, 2, 2), device)
+        hexes, n = model.hex_nodes.numpy(), model.node_count
+        if layout == "padded":
+            model.node_hex_slots = wp.array(incidence_slots(hexes, n), dtype=wp.int32, device=device)
+            model.node_hex_start = wp.zeros(0, dtype=wp.int32, device=device)
+            model.node_hex_slot = wp.zeros(0, dtype=wp.int32, device=device)
+        else:
+            start, slot = incidence_csr(hexes, n)
+            model.node_hex_slots = wp.zeros((0, n), dtype=wp.int32, device=device)
+            model.node_hex_start = wp.array(start, dtype=wp.int32, device=device)
+            model.node_hex_slot = wp.array(slot, dtype=wp.int32, device=device)
+        solver = ExplicitSolver(model, SolverConfig())
+        dt = solver.stable_dt()
+        a, b = model.state(), model.state()
+        a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+        control = Control(gravity=(0.0, 0.0, -9.81))
+        for _ in range(50):
+            solver.step(a, b, control, dt)
+            solver.step(b, a, control, dt)
+        out[layout] = (a.node_u.numpy(), a.node_u_lo.numpy(), a.node_v.numpy())
+    assert np.abs(out["csr"][0]).max() > 1e-5  # the beam moved
+    for x, y in zip(out["padded"], out["csr"]):  # no atomics in this model: the same bits on CUDA too
+        np.testing.assert_array_equal(x, y)
+    padded = incidence_slots(hexes, n)
+    start, slot = incidence_csr(hexes, n)
+    for node in range(n):
+        listed = padded[:, node]
+        np.testing.assert_array_equal(listed[listed >= 0], slot[start[node]:start[node + 1]])
+    thin, _, _ = V.cantilever((20, 2, 2), "cpu")
+    assert thin.node_hex_slots.shape[0] == 0 and thin.node_hex_start.shape[0] == thin.node_count + 1
+    b = ModelBuilder()
+    b.add_material(Material(name="m", density=1000.0, youngs_modulus=1e7, poisson=0.3))
+    b.add_block("cube", (0, 0, 0), (1, 1, 1), (30, 30, 30), 0)  # N/M = (31/30)³ = 1.10
+    cube = b.finalize("cpu")
+    assert cube.node_hex_slots.shape == (8, cube.node_count) and cube.node_hex_start.shape[0] == 0
+
+
 def test_case_and_solver_speed_defaults_agree():
     """The case's [solver] speed keys (result-neutral: streams, springs' launch plan, assembly,
     host threads) default to SolverConfig's own defaults, so that a model built without a case

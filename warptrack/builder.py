@@ -72,6 +72,16 @@ def free_code(node_free: np.ndarray) -> np.ndarray:
     return (free[:, 0] * 1 + free[:, 1] * 2 + free[:, 2] * 4).astype(np.uint8)
 
 
+def incidence_csr(hexes: np.ndarray, node_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Node → element-corner incidence as CSR: (start (N + 1), slots (8M)) int32; node n's
+    slots a·M + e are slots[start[n]:start[n + 1]], in increasing e·8 + a."""
+    M = hexes.shape[0]
+    corner_node = np.asarray(hexes, dtype=np.int64).ravel()
+    order = np.argsort(corner_node, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(corner_node, minlength=node_count))])
+    return start.astype(np.int32), ((order % 8) * M + order // 8).astype(np.int32)
+
+
 def incidence_slots(hexes: np.ndarray, node_count: int) -> np.ndarray:
     """Node → element-corner incidence padded to a fixed width: (K, N) int32, K the largest number
     of corners at one node (at least 1); column n lists the slots a·M + e of the corners (e, a)
@@ -414,11 +424,21 @@ class ModelBuilder:
         model.hex_nodes = arr(mesh.hexes.astype(np.int32), wp.int32)
         # node -> element-corner incidence: the integrator gathers element forces per node. The
         # corner forces are stored corner-major, (8, M): corner a of element e at a·M + e, so that
-        # a warp's threads write neighbouring entries (benchmarks/NOTES.md §9). Each node's slots
-        # (in the order of e·8 + a) are padded with −1 to the largest incidence K, slot-major
-        # (K, N), so that the integrator's loop has a fixed length and issues its loads at once
-        # (benchmarks/NOTES.md §34)
-        model.node_hex_slots = arr(incidence_slots(mesh.hexes, mesh.node_count), wp.int32)
+        # a warp's threads write neighbouring entries (benchmarks/NOTES.md §9). Two layouts, the
+        # smaller one kept (benchmarks/NOTES.md §34): each node's slots (in the order of e·8 + a)
+        # padded with −1 to the largest incidence K, slot-major (K, N), for a fixed-length loop
+        # whose loads issue at once (a structured mesh: K = 8, hardly any padding), or a CSR
+        # range per node (a mesh with many low-incidence nodes, such as the track's)
+        padded = incidence_slots(mesh.hexes, mesh.node_count)
+        if padded.size <= 8 * mesh.hexes.shape[0] + mesh.node_count + 1:
+            model.node_hex_slots = arr(padded, wp.int32)
+            model.node_hex_start = wp.zeros(0, dtype=wp.int32, device=d)
+            model.node_hex_slot = wp.zeros(0, dtype=wp.int32, device=d)
+        else:
+            start, slot = incidence_csr(mesh.hexes, mesh.node_count)
+            model.node_hex_slots = wp.zeros((0, mesh.node_count), dtype=wp.int32, device=d)
+            model.node_hex_start = arr(start, wp.int32)
+            model.node_hex_slot = arr(slot, wp.int32)
         gamma_t = np.transpose(geo.gamma, (0, 2, 1))
         model.class_count = len(first)
         model.hex_class = arr(hex_class.astype(np.int32), wp.int32)

@@ -38,8 +38,9 @@ class Model:
     ``node_free`` 1/0 per DOF (N, vec3) and ``node_free_code`` the same as one byte (N, uint8;
     bit d set: DOF d free; the integrator's copy, made with ``node_free`` at finalize); ``node_f_const`` constant nodal force [N] (N, vec3);
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3);
-    ``node_hex_slots`` (K, N) the entries of each node's element corners in the corner-major
-    force buffer, padded with −1 to the largest incidence K.
+    the entries of each node's element corners in the corner-major force buffer, one of two
+    layouts (the other one empty): ``node_hex_slots`` (K, N) padded with −1 to the largest
+    incidence K, or the CSR ``node_hex_start`` (N + 1) / ``node_hex_slot`` (8M).
     Hexahedron arrays: ``hex_nodes`` (M, 8) in C3D8 order; ``hex_class`` (M) the element's class;
     ``hex_prony_offset`` the element's index p among the Prony elements (M, −1 if elastic): its
     history slot j is entry j·``prony_stride`` + p of State.hex_prony (slot-major);

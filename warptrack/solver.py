@@ -358,7 +358,8 @@ def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: 
         k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0]),
         dim=end - first,
         inputs=[
-            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_slots, hex_force_corners,
+            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_slots,
+            model.node_hex_start, model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
         ],
