@@ -87,15 +87,19 @@ def step_bytes(model, solver, assembly: str = "gather") -> int:
     """Compulsory bytes of a whole step: the element pass, then the integrator: with
     ``assembly="gather"`` the corner forces (96 B per element) and the incidence: each node's K
     padded slots (4 B each, K = Model.node_hex_slots' first dimension) or, in the CSR layout,
-    one slot per corner (32 B per element) and each node's range start (4 B); per node the mass (4 B), the free-mask byte (1 B), the
-    constant force (12 B), u, its remainder and v read and written (72 B), and each force buffer
-    the integrator gets (``solver.integrator_buffers()``: not empty when something in the model
-    adds to it) read and cleared (24 B each)."""
+    one slot per corner (32 B per element) and each node's range start (4 B); per node the mass
+    (4 B), the constant force (12 B), u, its remainder and v read and written (72 B), and with
+    the padded layout the free-mask byte (1 B) and each force buffer the model adds to
+    (``solver.force_buffers_used()``) read and cleared (24 B each), with the CSR layout the
+    free mask as 12 B and both buffers (48 B)."""
     M, N = model.hex_count, model.node_count
     incidence = 4 * (model.node_hex_slots.size + model.node_hex_start.size + model.node_hex_slot.size)
     gather = M * 96 + incidence if assembly == "gather" else 0
-    buffers = sum(24 for b in solver.integrator_buffers() if b.shape[0] > 0)
-    return element_bytes(model, assembly) + gather + N * (4 + 1 + 12 + 72 + buffers)
+    if model.node_hex_slots.shape[0] > 0:
+        per_node = 1 + 24 * sum(solver.force_buffers_used())
+    else:
+        per_node = 12 + 48
+    return element_bytes(model, assembly) + gather + N * (4 + 12 + 72 + per_node)
 
 
 def main(argv=None):

@@ -24,13 +24,96 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 
+@wp.func
+def store_node(
+    i: int, m: float, free: wp.vec3, v: wp.vec3, a: wp.vec3, u: wp.vec3, u_lo: wp.vec3, f_ext: wp.vec3,
+    f_damp: wp.vec3, dt: float, node_work_in: wp.array(dtype=wp.vec3d), node_u_out: wp.array(dtype=wp.vec3),
+    node_u_lo_out: wp.array(dtype=wp.vec3), node_v_out: wp.array(dtype=wp.vec3),
+    node_work_out: wp.array(dtype=wp.vec3d),
+):
+    """The central-difference update of node i from its acceleration a [m/s²] (both integrators):
+    v_{n+1/2} (fixed DOFs zeroed by ``free``), u_{n+1} formed in float64 from (u, u_lo) and split
+    again into float32 and remainder, and, when ``node_work_out`` is not empty, the work account
+    (external work on f_ext, mass-damping dissipation on f_damp [N], kinetic energy at v_n)."""
+    v_new = wp.cw_mul(v + dt * a, free)
+    node_v_out[i] = v_new
+    u_hi = wp.vec3d(u) + wp.vec3d(u_lo) + wp.float64(dt) * wp.vec3d(v_new)
+    u_new = wp.vec3(u_hi)
+    node_u_out[i] = u_new
+    node_u_lo_out[i] = wp.vec3(u_hi - wp.vec3d(u_new))
+    if node_work_out.shape[0] > 0:
+        v_mid = 0.5 * (v + v_new)
+        w = node_work_in[i]
+        node_work_out[i] = wp.vec3d(
+            w[0] + wp.float64(wp.dot(f_ext, v_mid) * dt),
+            w[1] - wp.float64(wp.dot(f_damp, v_mid) * dt),
+            wp.float64(0.5 * m * wp.dot(v_mid, v_mid)),
+        )
+
+
+@wp.kernel
+def integrate_nodes(
+    # Model:
+    node_mass: wp.array(dtype=float),
+    node_free: wp.array(dtype=wp.vec3),
+    node_f_const: wp.array(dtype=wp.vec3),
+    node_hex_start: wp.array(dtype=wp.int32),
+    node_hex_slot: wp.array(dtype=wp.int32),
+    hex_force: wp.array(dtype=wp.vec3),
+    # State in:
+    node_u: wp.array(dtype=wp.vec3),
+    node_u_lo: wp.array(dtype=wp.vec3),
+    node_v: wp.array(dtype=wp.vec3),
+    node_work_in: wp.array(dtype=wp.vec3d),
+    time_in: wp.array(dtype=wp.float64),
+    # Control / step scalars:
+    gravity: wp.vec3,
+    mass_damping: float,
+    dt: float,
+    node_start: int,
+    # Scratch (consumed: read, then cleared for the next step's accumulation):
+    node_f: wp.array(dtype=wp.vec3),
+    node_f_ext: wp.array(dtype=wp.vec3),
+    # State out:
+    node_u_out: wp.array(dtype=wp.vec3),
+    node_u_lo_out: wp.array(dtype=wp.vec3),
+    node_v_out: wp.array(dtype=wp.vec3),
+    node_work_out: wp.array(dtype=wp.vec3d),
+    time_out: wp.array(dtype=wp.float64),
+):
+    """Advance one node, the element corners gathered through the CSR incidence
+    (Model.node_hex_start / node_hex_slot). ``node_work`` holds (external work, mass-damping
+    dissipation) accumulated over the run [J] and the kinetic energy ½ m v_n² at
+    v_n = (v_{n-1/2} + v_{n+1/2})/2 [J].
+    The force buffers are zeroed after use (saves two memsets per step); node 0's thread
+    advances time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+    i = node_start + wp.tid()
+    if i == 0:
+        time_out[0] = time_in[0] + wp.float64(dt)
+    m = node_mass[i]
+    free = node_free[i]
+    v = node_v[i]
+    f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
+    f_damp = -mass_damping * m * v
+    f = node_f[i]
+    if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
+        for k in range(node_hex_start[i], node_hex_start[i + 1]):
+            f += hex_force[node_hex_slot[k]]
+    a = (f + f_ext + f_damp) / m
+    node_f[i] = wp.vec3(0.0)
+    node_f_ext[i] = wp.vec3(0.0)
+    store_node(i, m, free, v, a, node_u[i], node_u_lo[i], f_ext, f_damp, dt, node_work_in,
+               node_u_out, node_u_lo_out, node_v_out, node_work_out)
+
+
 def integrate_nodes_kernel(incidence: int):
-    """The node integrator for a model whose nodes have at most ``incidence`` element corners
-    each, listed in the padded layout (the first dimension of Model.node_hex_slots): its gather
-    loop has that fixed length, so it is unrolled and every slot and force load can be issued at
-    once. ``incidence`` = 0: the CSR layout (Model.node_hex_start / node_hex_slot), a loop over
-    each node's range (benchmarks/NOTES.md §34). Made on first use and cached, one Warp module
-    each."""
+    """The node integrator for the padded incidence layout (Model.node_hex_slots; ``incidence``
+    its first dimension, the largest number of corners at a node): its gather loop has that
+    fixed length, so it is unrolled and every slot and force load can be issued at once. It also
+    reads the free mask as one byte (Model.node_free_code) and skips an empty force buffer.
+    Measured on the structured block faster than :func:`integrate_nodes`, which the CSR layout
+    (the track's meshes) keeps: there these byte cuts made the whole step slower
+    (benchmarks/NOTES.md §34). Made on first use and cached, one Warp module each."""
     kernel = _INTEGRATORS.get(int(incidence))
     if kernel is None:
         kernel = _INTEGRATORS[int(incidence)] = _make_integrate_nodes(int(incidence))
@@ -48,8 +131,6 @@ def _make_integrate_nodes(K: int):
         node_free_code: wp.array(dtype=wp.uint8),
         node_f_const: wp.array(dtype=wp.vec3),
         node_hex_slots: wp.array2d(dtype=wp.int32),
-        node_hex_start: wp.array(dtype=wp.int32),
-        node_hex_slot: wp.array(dtype=wp.int32),
         hex_force: wp.array(dtype=wp.vec3),
         # State in:
         node_u: wp.array(dtype=wp.vec3),
@@ -77,9 +158,8 @@ def _make_integrate_nodes(K: int):
         v_{n+1/2})/2 [J]. The force buffers are zeroed after use (saves two memsets per step);
         an empty one (a model with nothing that adds to it) is neither read nor cleared.
         ``node_free_code``: bit d set when DOF d is free. ``node_hex_slots[k, i]``: the k-th
-        corner entry of node i in ``hex_force`` (−1: none), or with K = 0 the entries
-        ``node_hex_slot[node_hex_start[i]:node_hex_start[i + 1]]``. Node 0's thread advances
-        time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+        corner entry of node i in ``hex_force`` (−1: none). Node 0's thread advances time. A
+        launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
         i = node_start + wp.tid()
         if i == 0:
             time_out[0] = time_in[0] + wp.float64(dt)
@@ -98,32 +178,16 @@ def _make_integrate_nodes(K: int):
             f = node_f[i]
             node_f[i] = wp.vec3(0.0)
         if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
-            if wp.static(K > 0):
-                for k in range(wp.static(K)):
-                    s = node_hex_slots[k, i]
-                    if s >= 0:
-                        f += hex_force[s]
-            else:
-                for k in range(node_hex_start[i], node_hex_start[i + 1]):
-                    f += hex_force[node_hex_slot[k]]
+            for k in range(wp.static(K)):
+                s = node_hex_slots[k, i]
+                if s >= 0:
+                    f += hex_force[s]
         free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
         f_ext = f_ext + m * gravity
         f_damp = -mass_damping * m * v
         a = (f + f_ext + f_damp) / m
-        v_new = wp.cw_mul(v + dt * a, free)
-        node_v_out[i] = v_new
-        u_hi = wp.vec3d(u) + wp.vec3d(u_lo) + wp.float64(dt) * wp.vec3d(v_new)
-        u_new = wp.vec3(u_hi)
-        node_u_out[i] = u_new
-        node_u_lo_out[i] = wp.vec3(u_hi - wp.vec3d(u_new))
-        if node_work_out.shape[0] > 0:
-            v_mid = 0.5 * (v + v_new)
-            w = node_work_in[i]
-            node_work_out[i] = wp.vec3d(
-                w[0] + wp.float64(wp.dot(f_ext, v_mid) * dt),
-                w[1] - wp.float64(wp.dot(f_damp, v_mid) * dt),
-                wp.float64(0.5 * m * wp.dot(v_mid, v_mid)),
-            )
+        store_node(i, m, free, v, a, u, u_lo, f_ext, f_damp, dt, node_work_in,
+                   node_u_out, node_u_lo_out, node_v_out, node_work_out)
 
     return integrate_nodes
 

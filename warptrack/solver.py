@@ -348,18 +348,29 @@ def apply_nodal_loads(model: Model, time, node_f_ext):
 
 
 def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: Control, dt,
-                    state_out: State, hex_force_corners, nodes: tuple[int, int] | None = None):
+                    state_out: State, hex_force_corners, nodes: tuple[int, int] | None = None,
+                    buffers_used: tuple[bool, bool] = (True, True)):
     """Central-difference update of all nodes and of the time, gathering the element forces from
-    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step (an
-    empty one is skipped: :meth:`ExplicitSolver.integrator_buffers`).
-    ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0)."""
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step.
+    ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0).
+    The model's incidence layout picks the kernel: the padded one (``node_hex_slots``) runs
+    :func:`kernels.integrate.integrate_nodes_kernel`, which skips a buffer that
+    ``buffers_used`` (:meth:`ExplicitSolver.force_buffers_used`) marks unused; the CSR one
+    runs :func:`kernels.integrate.integrate_nodes`, which reads both (benchmarks/NOTES.md §34)."""
     first, end = (0, model.node_count) if nodes is None else nodes
+    if model.node_hex_slots.shape[0] > 0:
+        empty = _empty(model, 0, wp.vec3)
+        kernel = k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0])
+        incidence = [model.node_free_code, model.node_f_const, model.node_hex_slots]
+        node_f, node_f_ext = (node_f if buffers_used[0] else empty), (node_f_ext if buffers_used[1] else empty)
+    else:
+        kernel = k_integrate.integrate_nodes
+        incidence = [model.node_free, model.node_f_const, model.node_hex_start, model.node_hex_slot]
     wp.launch(
-        k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0]),
+        kernel,
         dim=end - first,
         inputs=[
-            model.node_mass, model.node_free_code, model.node_f_const, model.node_hex_slots,
-            model.node_hex_start, model.node_hex_slot, hex_force_corners,
+            model.node_mass, *incidence, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
         ],
@@ -766,8 +777,8 @@ class ExplicitSolver:
                 for side, join in zip(self._side_streams, self._join_events):
                     main.wait_stream(side, event=join)
                 self._deferred_pending = False  # the join waited for it
-            integrate_nodes(model, state_in, *self.integrator_buffers(), control, dt, state_out,
-                            self._hex_force_flat)
+            integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
+                            self._hex_force_flat, buffers_used=self.force_buffers_used())
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
         if defer_extensions and self._side_streams:
@@ -781,19 +792,17 @@ class ExplicitSolver:
             for ext in model.extensions.values():
                 ext.advance(model, state_in, state_out, control, dt)
 
-    def integrator_buffers(self) -> tuple[wp.array, wp.array]:
-        """(``node_f``, ``node_f_ext``) as the integrator gets them: a buffer nothing in the model
-        adds to is passed empty, so that the integrator neither reads nor clears its 24 B per node
-        (benchmarks/NOTES.md §34). ``node_f`` takes the connectors, multi-point springs, absorbing
-        faces, extensions and atomic element assembly; ``node_f_ext`` the nodal loads and the
-        extensions. Decided at each call from the model's counts (host only, no sync), so an
-        extension added after the solver was made is seen."""
+    def force_buffers_used(self) -> tuple[bool, bool]:
+        """Whether anything in the model adds to (``node_f``, ``node_f_ext``): the padded-layout
+        integrator neither reads nor clears a buffer marked unused (24 B per node;
+        benchmarks/NOTES.md §34). ``node_f`` takes the connectors, multi-point springs,
+        absorbing faces, extensions and atomic element assembly; ``node_f_ext`` the nodal loads
+        and the extensions. Decided at each call from the model's counts (host only, no sync), so
+        an extension added after the solver was made is seen."""
         m = self.model
-        empty = _empty(m, 0, wp.vec3)
         internal = (m.connector_count or m.spring_count or m.face_count or m.extensions
                     or self.config.force_assembly != "gather")
-        external = m.load_count or m.extensions
-        return (self.node_f if internal else empty), (self.node_f_ext if external else empty)
+        return bool(internal), bool(m.load_count or m.extensions)
 
     def _extension_stream(self):
         """The side stream of the extensions' forces (and of a deferred extension advance)."""
@@ -815,8 +824,9 @@ class ExplicitSolver:
         self._cpu_share([partial(self.eval_node_forces, state_in, state_out, control, dt)]
                         + [partial(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
                                    None, groups) for groups in self._cpu_slices])
-        self._cpu_share([partial(integrate_nodes, self.model, state_in, *self.integrator_buffers(), control, dt,
-                                 state_out, self._hex_force_flat, nodes) for nodes in self._cpu_node_slices])
+        self._cpu_share([partial(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
+                                 state_out, self._hex_force_flat, nodes, self.force_buffers_used())
+                         for nodes in self._cpu_node_slices])
 
     def _cpu_share(self, tasks: list) -> None:
         """Run ``tasks`` on the calling thread and the pool's N − 1 threads, each taking the next
