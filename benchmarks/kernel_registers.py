@@ -89,7 +89,7 @@ def main(argv=None):
         for mode_name, mode in HOURGLASS_MODES.items():
             k = hex8.hex8_force_kernel(prony, mode, energy)
             modules[f"hex8[prony={prony}, hourglass={mode_name}, energy={energy}]"] = k.module
-    for incidence in (8,):  # the padded layout of a structured mesh (benchmarks/NOTES.md §34)
+    for incidence in (0, 8):  # CSR (the track's meshes), padded (a structured mesh; benchmarks/NOTES.md §34)
         modules[f"integrate_nodes[incidence={incidence}]"] = integrate.integrate_nodes_kernel(incidence).module
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

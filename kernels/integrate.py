@@ -51,69 +51,18 @@ def store_node(
         )
 
 
-@wp.kernel
-def integrate_nodes(
-    # Model:
-    node_mass: wp.array(dtype=float),
-    node_free: wp.array(dtype=wp.vec3),
-    node_f_const: wp.array(dtype=wp.vec3),
-    node_hex_start: wp.array(dtype=wp.int32),
-    node_hex_slot: wp.array(dtype=wp.int32),
-    hex_force: wp.array(dtype=wp.vec3),
-    # State in:
-    node_u: wp.array(dtype=wp.vec3),
-    node_u_lo: wp.array(dtype=wp.vec3),
-    node_v: wp.array(dtype=wp.vec3),
-    node_work_in: wp.array(dtype=wp.vec3d),
-    time_in: wp.array(dtype=wp.float64),
-    # Control / step scalars:
-    gravity: wp.vec3,
-    mass_damping: float,
-    dt: float,
-    node_start: int,
-    # Scratch (consumed: read, then cleared for the next step's accumulation):
-    node_f: wp.array(dtype=wp.vec3),
-    node_f_ext: wp.array(dtype=wp.vec3),
-    # State out:
-    node_u_out: wp.array(dtype=wp.vec3),
-    node_u_lo_out: wp.array(dtype=wp.vec3),
-    node_v_out: wp.array(dtype=wp.vec3),
-    node_work_out: wp.array(dtype=wp.vec3d),
-    time_out: wp.array(dtype=wp.float64),
-):
-    """Advance one node, the element corners gathered through the CSR incidence
-    (Model.node_hex_start / node_hex_slot). ``node_work`` holds (external work, mass-damping
-    dissipation) accumulated over the run [J] and the kinetic energy ½ m v_n² at
-    v_n = (v_{n-1/2} + v_{n+1/2})/2 [J].
-    The force buffers are zeroed after use (saves two memsets per step); node 0's thread
-    advances time. A launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
-    i = node_start + wp.tid()
-    if i == 0:
-        time_out[0] = time_in[0] + wp.float64(dt)
-    m = node_mass[i]
-    free = node_free[i]
-    v = node_v[i]
-    f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
-    f_damp = -mass_damping * m * v
-    f = node_f[i]
-    if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
-        for k in range(node_hex_start[i], node_hex_start[i + 1]):
-            f += hex_force[node_hex_slot[k]]
-    a = (f + f_ext + f_damp) / m
-    node_f[i] = wp.vec3(0.0)
-    node_f_ext[i] = wp.vec3(0.0)
-    store_node(i, m, free, v, a, node_u[i], node_u_lo[i], f_ext, f_damp, dt, node_work_in,
-               node_u_out, node_u_lo_out, node_v_out, node_work_out)
-
-
 def integrate_nodes_kernel(incidence: int):
-    """The node integrator for the padded incidence layout (Model.node_hex_slots; ``incidence``
-    its first dimension, the largest number of corners at a node): its gather loop has that
-    fixed length, so it is unrolled and every slot and force load can be issued at once. It also
-    reads the free mask as one byte (Model.node_free_code) and skips an empty force buffer.
-    Measured on the structured block faster than :func:`integrate_nodes`, which the CSR layout
-    (the track's meshes) keeps: there these byte cuts made the whole step slower
-    (benchmarks/NOTES.md §34). Made on first use and cached, one Warp module each."""
+    """The node integrator for a model's incidence layout, specialised at compile time.
+
+    ``incidence`` = K > 0: the padded layout (Model.node_hex_slots, K its first dimension, the
+    largest number of corners at a node). Its gather loop has that fixed length, so it is
+    unrolled and every slot and force load can be issued at once; it also reads the free mask as
+    one byte (Model.node_free_code) and neither reads nor clears a force buffer passed empty.
+    Measured faster on the structured block. ``incidence`` = 0: the CSR layout
+    (Model.node_hex_start / node_hex_slot, the track's meshes), a loop over each node's range,
+    the vec3 free mask and both force buffers read, as before those byte cuts, which made the
+    track's whole step slower (benchmarks/NOTES.md §34). Made on first use and cached, one Warp
+    module each."""
     kernel = _INTEGRATORS.get(int(incidence))
     if kernel is None:
         kernel = _INTEGRATORS[int(incidence)] = _make_integrate_nodes(int(incidence))
@@ -124,13 +73,18 @@ _INTEGRATORS = {}
 
 
 def _make_integrate_nodes(K: int):
+    PADDED = K > 0
+
     @wp.kernel(enable_backward=False, module="unique")
     def integrate_nodes(
         # Model:
         node_mass: wp.array(dtype=float),
+        node_free: wp.array(dtype=wp.vec3),
         node_free_code: wp.array(dtype=wp.uint8),
         node_f_const: wp.array(dtype=wp.vec3),
         node_hex_slots: wp.array2d(dtype=wp.int32),
+        node_hex_start: wp.array(dtype=wp.int32),
+        node_hex_slot: wp.array(dtype=wp.int32),
         hex_force: wp.array(dtype=wp.vec3),
         # State in:
         node_u: wp.array(dtype=wp.vec3),
@@ -143,7 +97,7 @@ def _make_integrate_nodes(K: int):
         mass_damping: float,
         dt: float,
         node_start: int,
-        # Scratch (consumed: read, then cleared for the next step's accumulation; empty: no forces):
+        # Scratch (consumed: read, then cleared for the next step's accumulation):
         node_f: wp.array(dtype=wp.vec3),
         node_f_ext: wp.array(dtype=wp.vec3),
         # State out:
@@ -156,38 +110,56 @@ def _make_integrate_nodes(K: int):
         """Advance one node. ``node_work`` holds (external work, mass-damping dissipation)
         accumulated over the run [J] and the kinetic energy ½ m v_n² at v_n = (v_{n-1/2} +
         v_{n+1/2})/2 [J]. The force buffers are zeroed after use (saves two memsets per step);
-        an empty one (a model with nothing that adds to it) is neither read nor cleared.
-        ``node_free_code``: bit d set when DOF d is free. ``node_hex_slots[k, i]``: the k-th
-        corner entry of node i in ``hex_force`` (−1: none). Node 0's thread advances time. A
-        launch takes the nodes ``node_start`` … ``node_start`` + dim − 1."""
+        in the padded variant an empty one (nothing in the model adds to it) is skipped. The
+        padded variant reads ``node_free_code`` (bit d set: DOF d free) and ``node_hex_slots[k, i]``
+        (the k-th corner entry of node i in ``hex_force``, −1: none), the CSR variant
+        ``node_free`` and ``node_hex_slot[node_hex_start[i]:node_hex_start[i + 1]]``; each leaves
+        the other's arrays unread. Node 0's thread advances time. A launch takes the nodes
+        ``node_start`` … ``node_start`` + dim − 1."""
         i = node_start + wp.tid()
         if i == 0:
             time_out[0] = time_in[0] + wp.float64(dt)
-        # every load first: none waits on the gather below
-        m = node_mass[i]
-        code = int(node_free_code[i])
-        v = node_v[i]
-        u = node_u[i]
-        u_lo = node_u_lo[i]
-        f_ext = node_f_const[i]
-        if node_f_ext.shape[0] > 0:
-            f_ext = node_f_ext[i] + f_ext
-            node_f_ext[i] = wp.vec3(0.0)
-        f = wp.vec3(0.0)
-        if node_f.shape[0] > 0:
+        if wp.static(PADDED):
+            # every load first: none waits on the gather below
+            m = node_mass[i]
+            code = int(node_free_code[i])
+            v = node_v[i]
+            u = node_u[i]
+            u_lo = node_u_lo[i]
+            f_ext = node_f_const[i]
+            if node_f_ext.shape[0] > 0:
+                f_ext = node_f_ext[i] + f_ext
+                node_f_ext[i] = wp.vec3(0.0)
+            f = wp.vec3(0.0)
+            if node_f.shape[0] > 0:
+                f = node_f[i]
+                node_f[i] = wp.vec3(0.0)
+            if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
+                for k in range(wp.static(K)):
+                    s = node_hex_slots[k, i]
+                    if s >= 0:
+                        f += hex_force[s]
+            free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
+            f_ext = f_ext + m * gravity
+            f_damp = -mass_damping * m * v
+            a = (f + f_ext + f_damp) / m
+            store_node(i, m, free, v, a, u, u_lo, f_ext, f_damp, dt, node_work_in,
+                       node_u_out, node_u_lo_out, node_v_out, node_work_out)
+        else:
+            m = node_mass[i]
+            free = node_free[i]
+            v = node_v[i]
+            f_ext = node_f_ext[i] + node_f_const[i] + m * gravity
+            f_damp = -mass_damping * m * v
             f = node_f[i]
+            if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
+                for k in range(node_hex_start[i], node_hex_start[i + 1]):
+                    f += hex_force[node_hex_slot[k]]
+            a = (f + f_ext + f_damp) / m
             node_f[i] = wp.vec3(0.0)
-        if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
-            for k in range(wp.static(K)):
-                s = node_hex_slots[k, i]
-                if s >= 0:
-                    f += hex_force[s]
-        free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
-        f_ext = f_ext + m * gravity
-        f_damp = -mass_damping * m * v
-        a = (f + f_ext + f_damp) / m
-        store_node(i, m, free, v, a, u, u_lo, f_ext, f_damp, dt, node_work_in,
-                   node_u_out, node_u_lo_out, node_v_out, node_work_out)
+            node_f_ext[i] = wp.vec3(0.0)
+            store_node(i, m, free, v, a, node_u[i], node_u_lo[i], f_ext, f_damp, dt, node_work_in,
+                       node_u_out, node_u_lo_out, node_v_out, node_work_out)
 
     return integrate_nodes
 

@@ -353,24 +353,20 @@ def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: 
     """Central-difference update of all nodes and of the time, gathering the element forces from
     ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step.
     ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0).
-    The model's incidence layout picks the kernel: the padded one (``node_hex_slots``) runs
-    :func:`kernels.integrate.integrate_nodes_kernel`, which skips a buffer that
-    ``buffers_used`` (:meth:`ExplicitSolver.force_buffers_used`) marks unused; the CSR one
-    runs :func:`kernels.integrate.integrate_nodes`, which reads both (benchmarks/NOTES.md §34)."""
+    The model's incidence layout picks the kernel variant
+    (:func:`kernels.integrate.integrate_nodes_kernel`): the padded one (``node_hex_slots``)
+    skips a buffer that ``buffers_used`` (:meth:`ExplicitSolver.force_buffers_used`) marks
+    unused; the CSR one reads both (benchmarks/NOTES.md §34)."""
     first, end = (0, model.node_count) if nodes is None else nodes
-    if model.node_hex_slots.shape[0] > 0:
+    if model.node_hex_slots.shape[0] > 0:  # the padded variant skips a buffer marked unused
         empty = _empty(model, 0, wp.vec3)
-        kernel = k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0])
-        incidence = [model.node_free_code, model.node_f_const, model.node_hex_slots]
         node_f, node_f_ext = (node_f if buffers_used[0] else empty), (node_f_ext if buffers_used[1] else empty)
-    else:
-        kernel = k_integrate.integrate_nodes
-        incidence = [model.node_free, model.node_f_const, model.node_hex_start, model.node_hex_slot]
     wp.launch(
-        kernel,
+        k_integrate.integrate_nodes_kernel(model.node_hex_slots.shape[0]),
         dim=end - first,
         inputs=[
-            model.node_mass, *incidence, hex_force_corners,
+            model.node_mass, model.node_free, model.node_free_code, model.node_f_const, model.node_hex_slots,
+            model.node_hex_start, model.node_hex_slot, hex_force_corners,
             state_in.node_u, state_in.node_u_lo, state_in.node_v, state_in.node_work, state_in.time,
             wp.vec3(*control.gravity), float(control.mass_damping), float(dt), int(first), node_f, node_f_ext,
         ],
