@@ -87,8 +87,10 @@ def main(argv=None):
     modules = {m.__name__: m for m in (integrate, connectors, springs, absorbing, vehicle, coupling, probes)}
     for (prony, energy) in [(False, False), (False, True), (True, False), (True, True)]:
         for mode_name, mode in HOURGLASS_MODES.items():
-            k = hex8.hex8_force_kernel(prony, mode, energy)
-            modules[f"hex8[prony={prony}, hourglass={mode_name}, energy={energy}]"] = k.module
+            for consecutive in (False, True):  # an id list, or ids numbered by the kernel (§34)
+                k = hex8.hex8_force_kernel(prony, mode, energy, consecutive)
+                modules[f"hex8[prony={prony}, hourglass={mode_name}, energy={energy}, "
+                        f"consecutive={consecutive}]"] = k.module
     for incidence in (0, 8):  # CSR (the track's meshes), padded (a structured mesh; benchmarks/NOTES.md §34)
         modules[f"integrate_nodes[incidence={incidence}]"] = integrate.integrate_nodes_kernel(incidence).module
     rows = []

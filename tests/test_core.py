@@ -92,14 +92,19 @@ def test_bad_element_is_named_with_its_likely_cause():
         b.finalize("cpu")
 
 
-@pytest.mark.parametrize("assembly", ["gather", "atomic"])
-def test_step_is_graph_capturable(device, assembly):
+@pytest.mark.parametrize("assembly,layout", [("gather", "builder"), ("atomic", "builder"), ("gather", "padded")])
+def test_step_is_graph_capturable(device, assembly, layout):
     """On CUDA, a loop of steps captured into a graph gives the same state as direct launches
     (same kernels in the same order: identical up to the float32 atomics' summation order, which
-    varies run to run on a GPU; 1e-5 of the largest displacement bounds that rounding)."""
+    varies run to run on a GPU; 1e-5 of the largest displacement bounds that rounding). The
+    cantilever gets the CSR incidence from the builder; ``padded`` gives it the padded layout,
+    whose integrator variant is passed an empty ``node_f`` (no connectors), so that the
+    substitution is captured too."""
     if not device.startswith("cuda"):
         pytest.skip("CUDA graph capture needs a CUDA device")
     model, _, tip = V.cantilever((20, 2, 2), device)
+    if layout == "padded":
+        _set_layout(model, "padded", device)
     solver = ExplicitSolver(model, SolverConfig(force_assembly=assembly))
     dt = solver.stable_dt()
     a, b = model.state(), model.state()
@@ -149,47 +154,90 @@ def test_atomic_and_gather_assembly_agree(device):
     np.testing.assert_allclose(ua, ug, rtol=0, atol=ASSEMBLY_ATOL * np.abs(ug).max())
 
 
-def test_incidence_layouts_agree(device):
-    """The integrator's two incidence layouts (Model.node_hex_slots padded to the largest
-    incidence, or the CSR node_hex_start/node_hex_slot; the builder keeps the smaller) list each
-    node's corners in the same order, so a vibrating cantilever under gravity moves by the same
-    bits with either (same kernels, same summation order: no tolerance). The layout helpers are
-    checked against each other too, and a thin beam's model takes the CSR layout (many nodes of
-    low incidence) while a big cube's takes the padded one (8N ≤ 8M + N + 1 entries)."""
+def _layout_beam(device, load: bool, connector: bool):
+    """A 20×2×2 steel beam for the incidence-layout test: root clamped, the plane y = 0 a symmetry
+    plane (its nodes' free code 5: y fixed), and a tip load or a grounded tip spring-dashpot."""
+    b = ModelBuilder()
+    m = b.add_material(V.steel())
+    b.add_grid_block("beam", np.linspace(0, 1, 21), np.linspace(0, 0.1, 3), np.linspace(0, 0.1, 3), m)
+    b.fix(b.add_node_set("root", where=lambda x, y, z: x < 1e-9))
+    b.add_symmetry_plane(1, 0.0)
+    tip = b.add_node_set("tip", where=lambda x, y, z: x > 1 - 1e-9)
+    if load:
+        b.add_load("tip", (0.0, 0.0, -1000.0))
+    if connector:
+        for n in tip:
+            b.add_connector(int(n), -1, stiffness=1e6, damping=50.0, axis=2)
+    return b.finalize(device)
+
+
+def _set_layout(model, layout: str, device) -> None:
+    """Give a model the named incidence layout (the builder picks the smaller one itself)."""
     from warptrack.builder import incidence_csr, incidence_slots
 
+    hexes, n = model.hex_nodes.numpy(), model.node_count
+    if layout == "padded":
+        model.node_hex_slots = wp.array(incidence_slots(hexes, n), dtype=wp.int32, device=device)
+        model.node_hex_start = wp.zeros(0, dtype=wp.int32, device=device)
+        model.node_hex_slot = wp.zeros(0, dtype=wp.int32, device=device)
+    else:
+        start, slot = incidence_csr(hexes, n)
+        model.node_hex_slots = wp.zeros((0, n), dtype=wp.int32, device=device)
+        model.node_hex_start = wp.array(start, dtype=wp.int32, device=device)
+        model.node_hex_slot = wp.array(slot, dtype=wp.int32, device=device)
+
+
+@pytest.mark.parametrize("load,connector", [(True, False), (False, True), (True, True), (False, False)])
+def test_incidence_layouts_agree(device, load, connector):
+    """The integrator's two variants, padded incidence (Model.node_hex_slots, a fixed-length
+    gather, the free mask read as a byte, an unused force buffer skipped) and CSR (a loop over
+    each node's range, the vec3 mask, both buffers read), list each node's corners in the same
+    order and do the same arithmetic, so a beam under gravity moves by the same bits with
+    either: no tolerance. The cases take each buffer used and unused (a tip load: ``node_f_ext``;
+    a grounded tip connector: ``node_f``), and the symmetry plane gives nodes a partial free
+    mask (code 5), so each bit of the byte is decoded. Each node adds to the buffers at most
+    once per step (one load, one connector per node), so no summation order varies on CUDA
+    either."""
     out = {}
     for layout in ("padded", "csr"):
-        model, _, tip = V.cantilever((20, 2, 2), device)
-        hexes, n = model.hex_nodes.numpy(), model.node_count
-        if layout == "padded":
-            model.node_hex_slots = wp.array(incidence_slots(hexes, n), dtype=wp.int32, device=device)
-            model.node_hex_start = wp.zeros(0, dtype=wp.int32, device=device)
-            model.node_hex_slot = wp.zeros(0, dtype=wp.int32, device=device)
-        else:
-            start, slot = incidence_csr(hexes, n)
-            model.node_hex_slots = wp.zeros((0, n), dtype=wp.int32, device=device)
-            model.node_hex_start = wp.array(start, dtype=wp.int32, device=device)
-            model.node_hex_slot = wp.array(slot, dtype=wp.int32, device=device)
+        model = _layout_beam(device, load, connector)
+        _set_layout(model, layout, device)
         solver = ExplicitSolver(model, SolverConfig())
+        assert solver.force_buffers_used() == (connector, load)
         dt = solver.stable_dt()
         a, b = model.state(), model.state()
-        a.node_v.fill_(wp.vec3(0.0, 0.0, 0.1))
+        a.node_v.fill_(wp.vec3(0.01, 0.02, 0.1))
         control = Control(gravity=(0.0, 0.0, -9.81))
         for _ in range(50):
             solver.step(a, b, control, dt)
             solver.step(b, a, control, dt)
-        out[layout] = (a.node_u.numpy(), a.node_u_lo.numpy(), a.node_v.numpy())
-    assert np.abs(out["csr"][0]).max() > 1e-5  # the beam moved
-    for x, y in zip(out["padded"], out["csr"]):  # no atomics in this model: the same bits on CUDA too
+        out[layout] = (a.node_u.numpy(), a.node_u_lo.numpy(), a.node_v.numpy(), a.node_work.numpy())
+    u = out["csr"][0]
+    assert np.abs(u).max() > 1e-5  # the beam moved
+    on_plane = np.abs(model.node_x0.numpy()[:, 1]) < 1e-9
+    assert np.all(u[on_plane, 1] == 0.0) and np.abs(u[on_plane][:, [0, 2]]).max() > 0.0  # y fixed, x, z free
+    for x, y in zip(out["padded"], out["csr"]):
         np.testing.assert_array_equal(x, y)
+
+
+def test_incidence_layout_helpers():
+    """The padded layout lists each node's corners in the CSR's order (then −1), the free mask's
+    byte sets bit d for DOF d, and the builder keeps the layout with fewer entries: the CSR for a
+    thin beam (many nodes of low incidence), the padded one for a big cube (K·N ≤ 8M + N + 1)."""
+    from warptrack.builder import free_code, incidence_csr, incidence_slots
+
+    assert free_code(np.eye(3)).tolist() == [1, 2, 4]
+    assert free_code(np.array([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])).tolist() == [5, 0, 7]
+    thin, _, _ = V.cantilever((20, 2, 2), "cpu")
+    hexes, n = thin.hex_nodes.numpy(), thin.node_count
     padded = incidence_slots(hexes, n)
     start, slot = incidence_csr(hexes, n)
+    assert padded.shape == (8, n)
     for node in range(n):
         listed = padded[:, node]
         np.testing.assert_array_equal(listed[listed >= 0], slot[start[node]:start[node + 1]])
-    thin, _, _ = V.cantilever((20, 2, 2), "cpu")
-    assert thin.node_hex_slots.shape[0] == 0 and thin.node_hex_start.shape[0] == thin.node_count + 1
+    assert padded.size > slot.size + start.size  # so the builder kept the CSR
+    assert thin.node_hex_slots.shape[0] == 0 and thin.node_hex_start.shape[0] == n + 1
     b = ModelBuilder()
     b.add_material(Material(name="m", density=1000.0, youngs_modulus=1e7, poisson=0.3))
     b.add_block("cube", (0, 0, 0), (1, 1, 1), (30, 30, 30), 0)  # N/M = (31/30)³ = 1.10

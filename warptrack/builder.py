@@ -456,8 +456,8 @@ class ModelBuilder:
         for flag in (False, True):
             ids = np.flatnonzero(is_prony == flag)
             if len(ids):  # a group of consecutive elements is launched without its id list
-                first = int(ids[0]) if ids[-1] - ids[0] == len(ids) - 1 else -1
-                model.hex_groups.append((flag, arr(ids.astype(np.int32), wp.int32), first))
+                first_id = int(ids[0]) if ids[-1] - ids[0] == len(ids) - 1 else -1
+                model.hex_groups.append((flag, arr(ids.astype(np.int32), wp.int32), first_id))
         model.material_lambda = arr(lam, float)
         model.material_mu = arr(mu, float)
         model.material_density = arr(rho, float)

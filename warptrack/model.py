@@ -36,7 +36,9 @@ class Model:
 
     Node arrays: ``node_x0`` reference coordinates [m] (N, vec3); ``node_mass`` lumped mass [kg] (N);
     ``node_free`` 1/0 per DOF (N, vec3) and ``node_free_code`` the same as one byte (N, uint8;
-    bit d set: DOF d free; the integrator's copy, made with ``node_free`` at finalize); ``node_f_const`` constant nodal force [N] (N, vec3);
+    bit d set: DOF d free; made with ``node_free`` at finalize and read by the padded-layout
+    integrator, while the CSR one and the static solves read ``node_free``: whoever changes the
+    mask after finalize must change both); ``node_f_const`` constant nodal force [N] (N, vec3);
     ``node_u_ref`` reference displacement of absorbing-boundary springs [m] (N, vec3);
     the entries of each node's element corners in the corner-major force buffer, one of two
     layouts (the other one empty): ``node_hex_slots`` (K, N) padded with −1 to the largest
