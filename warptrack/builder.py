@@ -86,15 +86,17 @@ def incidence_slots(hexes: np.ndarray, node_count: int) -> np.ndarray:
     """Node → element-corner incidence padded to a fixed width: (K, N) int32, K the largest number
     of corners at one node (at least 1); column n lists the slots a·M + e of the corners (e, a)
     at node n in increasing e·8 + a, then −1."""
-    M = hexes.shape[0]
-    corner_node = np.asarray(hexes, dtype=np.int64).ravel()
-    order = np.argsort(corner_node, kind="stable")  # flat corners e·8 + a, grouped by node
-    count = np.bincount(corner_node, minlength=node_count)
-    start = np.concatenate([[0], np.cumsum(count)])
-    node = corner_node[order]
-    rank = np.arange(len(order)) - start[node]
-    slots = np.full((max(1, int(count.max(initial=0))), node_count), -1, dtype=np.int32)
-    slots[rank, node] = (order % 8) * M + order // 8
+    return pad_incidence(*incidence_csr(hexes, node_count))
+
+
+def pad_incidence(start: np.ndarray, slot: np.ndarray) -> np.ndarray:
+    """The CSR incidence (:func:`incidence_csr`) as the padded (K, N) layout of
+    :func:`incidence_slots`: node n's slots in their CSR order, then −1."""
+    count = np.diff(start)
+    node = np.repeat(np.arange(len(count)), count)
+    rank = np.arange(len(slot)) - start[node]
+    slots = np.full((max(1, int(count.max(initial=0))), len(count)), -1, dtype=np.int32)
+    slots[rank, node] = slot
     return slots
 
 
@@ -429,13 +431,12 @@ class ModelBuilder:
         # padded with −1 to the largest incidence K, slot-major (K, N), for a fixed-length loop
         # whose loads issue at once (a structured mesh: K = 8, hardly any padding), or a CSR
         # range per node (a mesh with many low-incidence nodes, such as the track's)
-        padded = incidence_slots(mesh.hexes, mesh.node_count)
-        if padded.size <= 8 * mesh.hexes.shape[0] + mesh.node_count + 1:
-            model.node_hex_slots = arr(padded, wp.int32)
+        start, slot = incidence_csr(mesh.hexes, mesh.node_count)
+        if max(1, int(np.diff(start).max(initial=0))) * mesh.node_count <= slot.size + start.size:
+            model.node_hex_slots = arr(pad_incidence(start, slot), wp.int32)
             model.node_hex_start = wp.zeros(0, dtype=wp.int32, device=d)
             model.node_hex_slot = wp.zeros(0, dtype=wp.int32, device=d)
         else:
-            start, slot = incidence_csr(mesh.hexes, mesh.node_count)
             model.node_hex_slots = wp.zeros((0, mesh.node_count), dtype=wp.int32, device=d)
             model.node_hex_start = arr(start, wp.int32)
             model.node_hex_slot = arr(slot, wp.int32)
