@@ -2,9 +2,14 @@
 Flanagan–Belytschko hourglass control, accumulated into nodal forces.
 
 Geometry is precomputed on the host (small strain keeps it fixed): the mean gradient vectors
-b_I = (1/V)∫∂N_I/∂x dV [1/m], the hourglass vectors γ_αI [-] and the volume V [m³]. With them
+b_I = (1/V)∫∂N_I/∂x dV [1/m], the hourglass moments y_α = Σ_I h_αI x_I [m] and the volume V [m³].
+The hourglass vectors γ_αI = h_αI − y_α·b_I [-] (h_α the ±1 base vectors, HEX_HOURGLASS_BASE)
+are not stored: with G = Σ_I u_I ⊗ b_I,
 
-    ε = sym Σ_I u_I ⊗ b_I,          f_I^int = V σ b_I + Σ_α Q_α γ_αI,
+    ε = sym G,    q_α = Σ_I γ_αI u_I = Σ_I h_αI u_I − G y_α,
+    f_I^int = V σ b_I + Σ_α Q_α γ_αI = (V σ − Σ_α Q_α ⊗ y_α) b_I + Σ_α h_αI Q_α,
+
+so a corner costs its b_I and signed sums instead of four loaded γ values (benchmarks/NOTES.md §35),
 
 where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
 Q_α = c_hg q̇_α (viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
@@ -29,6 +34,22 @@ HOURGLASS_NONE = wp.constant(3)
 
 RELAX_ALL = wp.constant(0)
 RELAX_DEVIATORIC = wp.constant(1)
+
+#: Flanagan–Belytschko hourglass base vectors h_α = (ξη, ηζ, ζξ, ξηζ) at the C3D8 corners, row I
+#: = corner I (the host's warptrack.mesh.HEX_HOURGLASS_BASE, transposed; a test checks they agree).
+#: Indexed with the unrolled corner loop's constant, the ±1 products fold into additions.
+HEX_HOURGLASS_SIGNS = (
+    (1.0, 1.0, 1.0, -1.0),
+    (-1.0, 1.0, -1.0, 1.0),
+    (1.0, -1.0, -1.0, -1.0),
+    (-1.0, -1.0, 1.0, 1.0),
+    (1.0, -1.0, -1.0, 1.0),
+    (-1.0, -1.0, 1.0, -1.0),
+    (1.0, 1.0, 1.0, 1.0),
+    (-1.0, 1.0, -1.0, -1.0),
+)
+HOURGLASS_SIGNS = wp.constant(wp.types.matrix(shape=(8, 4), dtype=wp.float32)(
+    *[x for row in HEX_HOURGLASS_SIGNS for x in row]))
 
 #: below this Δt/τ the Prony factor (τ/Δt)(1 − e^(−Δt/τ)) is evaluated by its Taylor series
 PRONY_SERIES_LIMIT = wp.constant(1.0e-3)
@@ -110,7 +131,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         hex_class: wp.array(dtype=wp.int32),
         hex_prony_offset: wp.array(dtype=wp.int32),
         class_b: wp.array2d(dtype=wp.vec3),
-        class_gamma: wp.array2d(dtype=wp.vec4),
+        class_hourglass_x: wp.array2d(dtype=wp.vec3),
         class_volume: wp.array(dtype=float),
         class_length: wp.array(dtype=float),
         class_material: wp.array(dtype=wp.int32),
@@ -203,31 +224,46 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
                 u += node_u_lo[n] - lo_0
             v = node_v[n]
             b = class_b[c, a]
-            g = class_gamma[c, a]
+            hs = HOURGLASS_SIGNS[a]  # ±1, a compile-time constant in the unrolled loop
             grad_u += wp.outer(u, b)
-            if wp.static(PRONY):
+            if wp.static(RATES):
                 grad_v += wp.outer(v, b)
             else:
                 div_v += wp.cw_mul(v, b)
-            q0 += g[0] * u
-            q1 += g[1] * u
-            q2 += g[2] * u
-            q3 += g[3] * u
+            q0 += hs[0] * u
+            q1 += hs[1] * u
+            q2 += hs[2] * u
+            q3 += hs[3] * u
             if wp.static(RATES):
-                qd0 += g[0] * v
-                qd1 += g[1] * v
-                qd2 += g[2] * v
-                qd3 += g[3] * v
+                qd0 += hs[0] * v
+                qd1 += hs[1] * v
+                qd2 += hs[2] * v
+                qd3 += hs[3] * v
+        # q_α = Σ h_αI u_I − G y_α (the linear part of the field removed: γ_α ⟂ every linear field)
+        y0 = class_hourglass_x[c, 0]
+        y1 = class_hourglass_x[c, 1]
+        y2 = class_hourglass_x[c, 2]
+        y3 = class_hourglass_x[c, 3]
+        q0 -= grad_u * y0
+        q1 -= grad_u * y1
+        q2 -= grad_u * y2
+        q3 -= grad_u * y3
+        if wp.static(RATES):
+            qd0 -= grad_v * y0
+            qd1 -= grad_v * y1
+            qd2 -= grad_v * y2
+            qd3 -= grad_v * y3
 
         eps = 0.5 * (grad_u + wp.transpose(grad_u))
         evol = div_v[0] + div_v[1] + div_v[2]  # volumetric strain rate [1/s] (or increment, static)
+        if wp.static(RATES):
+            evol = wp.trace(grad_v)
         sigma0 = isotropic_stress(eps, lam, mu)
         energy_strain = float(0.0)
         diss_prony = float(0.0)
         sigma = sigma0
         count = int(0)
         if wp.static(PRONY):
-            evol = wp.trace(grad_v)
             rate = 0.5 * (grad_v + wp.transpose(grad_v))  # strain rate [1/s] (or increment, static)
             count = material_prony_count[mat]
             start = material_prony_start[mat]
@@ -365,10 +401,12 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
                 energy_hg = (1.0 - gsum_hg) * energy_hg + arm_energy
                 diss_hg += arm_diss
 
+        # f_I = (V σ − Σ_α Q_α ⊗ y_α) b_I + Σ_α h_αI Q_α
+        P = vol * sigma - (wp.outer(Q0, y0) + wp.outer(Q1, y1) + wp.outer(Q2, y2) + wp.outer(Q3, y3))
         gather = hex_force_out.shape[0] > 0
         for a in range(8):
-            g = class_gamma[c, a]
-            f = vol * (sigma * class_b[c, a]) + g[0] * Q0 + g[1] * Q1 + g[2] * Q2 + g[3] * Q3
+            hs = HOURGLASS_SIGNS[a]
+            f = P * class_b[c, a] + hs[0] * Q0 + hs[1] * Q1 + hs[2] * Q2 + hs[3] * Q3
             if gather:
                 hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
             else:

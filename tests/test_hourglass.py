@@ -134,6 +134,23 @@ def _kernel_forces(model, u):
     return f.numpy().astype(np.float64), s1.hex_energy.numpy().astype(np.float64)
 
 
+def test_kernel_hourglass_signs_are_the_host_base_vectors():
+    """The element kernel's compile-time ±1 table (kernels/hex8.py, row I = corner I) is the
+    host's Flanagan–Belytschko base h_α (warptrack.mesh.HEX_HOURGLASS_BASE, [4, 8]) transposed,
+    and γ = h − y·b (the kernel's form) is the host's γ on a distorted element (exact in float64
+    up to rounding)."""
+    from warptrack.kernels.hex8 import HEX_HOURGLASS_SIGNS
+    from warptrack.mesh import HEX_HOURGLASS_BASE
+
+    np.testing.assert_array_equal(np.array(HEX_HOURGLASS_SIGNS), HEX_HOURGLASS_BASE.T)
+    rng = np.random.default_rng(2)
+    nodes, hexes = _box((0.3, 0.2, 0.1))
+    geo = hex_geometry(nodes + rng.uniform(-0.02, 0.02, nodes.shape), hexes)
+    gamma = HEX_HOURGLASS_BASE[None] - np.einsum("mai,mki->mak", geo.hourglass_x, geo.b)
+    np.testing.assert_allclose(gamma, geo.gamma, rtol=0, atol=HOST_RTOL)
+    assert np.abs(geo.hourglass_x).max() > 1e-3
+
+
 def test_patch_test_and_rigid_body(device):
     """A linear displacement field (constant strain) on distorted elements: zero hourglass energy and
     zero force on every interior node; a small rigid rotation plus translation: zero everything."""

@@ -18,6 +18,7 @@ from warptrack import static as S
 from warptrack import verification as V
 from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
+from warptrack.mesh import structured_block
 from warptrack.model import Control
 from warptrack.solver import ExplicitSolver, SolverConfig, cg_graph_option, eval_hex8_forces
 
@@ -63,6 +64,40 @@ def test_assembled_stiffness_is_the_kernel_operator(device, hourglass, dt):
     np.testing.assert_allclose(K_el @ u.ravel(), -f.ravel(), rtol=0,
                                atol=FLOAT32_OPERATOR_TOL * np.abs(f).max())
     assert np.abs(Ku - K_el @ u.ravel()).max() > 0  # springs contribute
+
+
+@pytest.mark.parametrize("hourglass", ["stiffness", "enhanced"])
+@pytest.mark.parametrize("dt", [math.inf, 0.05])
+def test_assembled_stiffness_is_the_kernel_operator_on_distorted_elements(device, hourglass, dt):
+    """As above on distorted hexahedra, where the hourglass moments y_α = Σ h_αI x_I are not zero
+    (on a box they all vanish): the kernel forms γ_αI = h_αI − y_α·b_I from them, the host
+    assembly (warptrack.static) uses the γ of warptrack.mesh.hex_geometry, so this compares the two
+    forms of q_α and of the corner forces. Two layers: a Prony material with full relaxation
+    (lower, history of the hourglass resultants at finite dt) and one with deviatoric relaxation.
+    At finite dt the increments pass through the kernel's rate path (q̇_α from the velocity
+    gradient and the same moments).
+    Tolerance as above (float32 kernel against float64 assembly)."""
+    rng = np.random.default_rng(8)
+    size = np.array([0.3, 0.2, 0.2])
+    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
+    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
+    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
+    lower = nodes[hexes][:, :, 2].mean(axis=1) < 0.1
+    b = ModelBuilder()
+    mats = [b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
+                                    prony_g=(0.2, 0.3), prony_tau=(0.01, 1.0))),
+            b.add_material(Material(name="dev", density=1800.0, youngs_modulus=3e7, poisson=0.3,
+                                    prony_g=(0.4,), prony_tau=(0.1,), relax="deviatoric"))]
+    for name, part, mat in (("lower", lower, mats[0]), ("upper", ~lower, mats[1])):
+        used, local = np.unique(hexes[part], return_inverse=True)
+        b.add_hexes(name, nodes[used], local.reshape(-1, 8), mat)
+    model = b.finalize(device)
+    assert np.abs(model.geometry.hourglass_x).max() > 1e-3  # distorted: the moments are not zero
+    solver = ExplicitSolver(model, SolverConfig(hourglass=hourglass))
+    u = rng.normal(size=(model.node_count, 3)) * 1e-5
+    f = _kernel_force(solver, u, dt)
+    K = S.assemble_stiffness(model, hourglass, dt)
+    np.testing.assert_allclose(K @ u.ravel(), -f.ravel(), rtol=0, atol=FLOAT32_OPERATOR_TOL * np.abs(f).max())
 
 
 def _without_springs(model):

@@ -58,7 +58,8 @@ def expand_geometry(geo_c, hex_class):
     from .mesh import HexGeometry
 
     return HexGeometry(volume=geo_c.volume[hex_class], b=geo_c.b[hex_class], gamma=geo_c.gamma[hex_class],
-                       length=geo_c.length[hex_class], shares=geo_c.shares[hex_class])
+                       hourglass_x=geo_c.hourglass_x[hex_class], length=geo_c.length[hex_class],
+                       shares=geo_c.shares[hex_class])
 
 
 #: A tie weight at or below this drops its face node: the tied node lies on the face's edge or
@@ -440,11 +441,10 @@ class ModelBuilder:
             model.node_hex_slots = wp.zeros((0, mesh.node_count), dtype=wp.int32, device=d)
             model.node_hex_start = arr(start, wp.int32)
             model.node_hex_slot = arr(slot, wp.int32)
-        gamma_t = np.transpose(geo.gamma, (0, 2, 1))
         model.class_count = len(first)
         model.hex_class = arr(hex_class.astype(np.int32), wp.int32)
         model.class_b = arr(geo.b[first], wp.vec3)
-        model.class_gamma = arr(gamma_t[first], wp.vec4)
+        model.class_hourglass_x = arr(geo.hourglass_x[first], wp.vec3)
         model.class_volume = arr(vol[first], float)
         model.class_length = arr(geo.length[first], float)
         model.class_material = arr(mat_of[first].astype(np.int32), wp.int32)

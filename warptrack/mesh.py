@@ -214,6 +214,8 @@ class HexGeometry:
             one-point element pass the patch test on any hexahedron.
         gamma: Flanagan–Belytschko hourglass vectors γ_α = h_α − (h_α·x_J) b_J (dimensionless),
             shape [M, 4, 8]; orthogonal to every linear field.
+        hourglass_x: the hourglass moments y_α = h_α·x = Σ_J h_αJ x_J [m], shape [M, 4, 3]
+            (γ_αI = h_αI − y_α·b_I: the element kernel forms γ from them and b, kernels/hex8.py).
         length: characteristic length V / A_max [m] (ABAQUS's choice for the stable step), shape [M].
         shares: ∫N_I dV [m³], shape [M, 8]: the row sums of the consistent mass matrix over ρ.
     """
@@ -221,6 +223,7 @@ class HexGeometry:
     volume: np.ndarray
     b: np.ndarray
     gamma: np.ndarray
+    hourglass_x: np.ndarray
     length: np.ndarray
     shares: np.ndarray
 
@@ -273,7 +276,7 @@ def hex_geometry(nodes: np.ndarray, hexes: np.ndarray) -> HexGeometry:
     d2 = faces[:, :, 3] - faces[:, :, 1]
     area = 0.5 * np.linalg.norm(np.cross(d1, d2), axis=-1)
     length = vol / area.max(axis=1)
-    return HexGeometry(volume=vol, b=b, gamma=gamma, length=length, shares=shares)
+    return HexGeometry(volume=vol, b=b, gamma=gamma, hourglass_x=hx, length=length, shares=shares)
 
 
 def face_area_vectors(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:

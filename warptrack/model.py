@@ -50,7 +50,8 @@ class Model:
     specialised force kernels (kernels/hex8.py); ``first`` is the first id when the ids are
     consecutive (the kernel then numbers them itself and skips the list), else −1. Elements of identical geometry and
     material share a class (``class_count`` K): ``class_b`` mean gradients [1/m] (K, 8, vec3);
-    ``class_gamma`` hourglass vectors (K, 8, vec4); ``class_volume`` [m³]; ``class_length`` [m];
+    ``class_hourglass_x`` hourglass moments y_α = h_α·x [m] (K, 4, vec3; the kernel forms the
+    hourglass vectors γ_αI = h_αI − y_α·b_I from them); ``class_volume`` [m³]; ``class_length`` [m];
     ``class_material`` (K); ``class_hourglass_stiffness`` k_hg [N/m], ``class_hourglass_damping``
     c_hg [N·s/m] (K); ``class_hourglass_enhanced`` assumed-strain blocks [N/m] (K, 7, mat33).
     Material arrays (per material): ``material_lambda``, ``material_mu`` [Pa], ``material_density``

@@ -178,7 +178,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
             k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0),
             dim=ids.shape[0],
             inputs=[
-                ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_gamma,
+                ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_hourglass_x,
                 model.class_volume, model.class_length, model.class_material, hourglass_coeff,
                 model.class_hourglass_enhanced,
                 model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
