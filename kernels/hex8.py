@@ -48,12 +48,8 @@ HEX_HOURGLASS_SIGNS = (
     (1.0, 1.0, 1.0, 1.0),
     (-1.0, 1.0, -1.0, -1.0),
 )
-#: The same table in pairs, row I = (h_0I, [h_1I = h_0I], h_2I, [h_3I = h_2I]) with [·] 1 or 0: a
-#: corner adds ±u_I to one of the two sums S = Σ_{h_0=h_1} h_0 u, T = Σ_{h_0≠h_1} h_0 u
-#: (q_0 = S + T, q_1 = S − T) and to one of U, V (q_2, q_3 alike), 6 additions instead of 12;
-#: its hourglass force is ±(Q_0 ± Q_1) ± (Q_2 ± Q_3), two vector additions instead of four.
-HOURGLASS_PAIRS = wp.constant(wp.types.matrix(shape=(8, 4), dtype=wp.float32)(
-    *[x for h in HEX_HOURGLASS_SIGNS for x in (h[0], float(h[1] == h[0]), h[2], float(h[3] == h[2]))]))
+HOURGLASS_SIGNS = wp.constant(wp.types.matrix(shape=(8, 4), dtype=wp.float32)(
+    *[x for row in HEX_HOURGLASS_SIGNS for x in row]))
 
 #: below this Δt/τ the Prony factor (τ/Δt)(1 − e^(−Δt/τ)) is evaluated by its Taylor series
 PRONY_SERIES_LIMIT = wp.constant(1.0e-3)
@@ -97,19 +93,24 @@ def prony_factor(x: float) -> float:
     return (1.0 - wp.exp(-x)) / x
 
 
-def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False):
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
+                      gather: bool = True, remainder: bool = True):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
     HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
     accounted); ``consecutive``: the group's ids are consecutive, and the kernel numbers its
     elements from ``hex_first`` instead of reading ``hex_ids`` (one dependent load less; a
-    branch on the list's length instead made the Prony variant take 168 registers, not 128).
+    branch on the list's length instead made the Prony variant take 168 registers, not 128);
+    ``gather``: the corner forces are written to ``hex_force_out`` (else subtracted atomically
+    from ``node_f``); ``remainder``: ``node_u_lo`` holds the displacement's remainder (else it is
+    empty and not read). As runtime branches these two kept both paths' code and registers (the
+    enhanced Prony variant took 145 registers instead of 128; benchmarks/NOTES.md §35).
     A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
     (benchmarks/NOTES.md §9; capping them spills and was slower, §34). Variants are made on
     first use and cached; each is its own Warp module (compiled once, then loaded from the
     kernel cache)."""
-    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive))
+    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive), bool(gather), bool(remainder))
     kernel = _VARIANTS.get(key)
     if kernel is None:
         kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
@@ -119,7 +120,8 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bo
 _VARIANTS = {}
 
 
-def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False):
+def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False,
+                            GATHER: bool = True, REMAINDER: bool = True):
     RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
     RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
     STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
@@ -179,7 +181,8 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         entries) when that array is not empty (the integrator gathers it per node: deterministic,
         no atomics), otherwise subtracted atomically from ``node_f``.
 
-        ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo) or empty.
+        ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo; REMAINDER) or
+        empty (not read).
         ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
         ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
         displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
@@ -203,69 +206,60 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         grad_u = wp.mat33(0.0)
         grad_v = wp.mat33(0.0)
         div_v = wp.vec3(0.0)  # the diagonal of grad_v, when the rest is not needed
-        # pair sums of h_αI u_I and h_αI v_I (HOURGLASS_PAIRS): q_0 = S + T, q_1 = S − T, q_2 = U + V, …
-        s01 = wp.vec3(0.0)
-        t01 = wp.vec3(0.0)
-        s23 = wp.vec3(0.0)
-        t23 = wp.vec3(0.0)
-        sd01 = wp.vec3(0.0)
-        td01 = wp.vec3(0.0)
-        sd23 = wp.vec3(0.0)
-        td23 = wp.vec3(0.0)
+        q0 = wp.vec3(0.0)
+        q1 = wp.vec3(0.0)
+        q2 = wp.vec3(0.0)
+        q3 = wp.vec3(0.0)
+        qd0 = wp.vec3(0.0)
+        qd1 = wp.vec3(0.0)
+        qd2 = wp.vec3(0.0)
+        qd3 = wp.vec3(0.0)
         # displacements relative to corner 0 (Σ b_a = Σ γ_a = 0: a rigid translation drops out):
         # the float32 difference of nearby values is exact, and with the integrator's remainders it
         # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
         # Σ u_a ⊗ b_a of the absolute values would round the translation into stress noise
         n0 = hex_nodes[e, 0]
         u_0 = node_u[n0]
-        with_lo = node_u_lo.shape[0] > 0
         lo_0 = wp.vec3(0.0)
-        if with_lo:
+        if wp.static(REMAINDER):
             lo_0 = node_u_lo[n0]
         for a in range(8):
             n = hex_nodes[e, a]
-            u = node_u[n] - u_0
-            if with_lo:
-                u += node_u_lo[n] - lo_0
             v = node_v[n]
             b = class_b[c, a]
-            hp = HOURGLASS_PAIRS[a]  # compile-time constants in the unrolled loop: the selects fold
-            grad_u += wp.outer(u, b)
+            hs = HOURGLASS_SIGNS[a]  # ±1, a compile-time constant in the unrolled loop
+            if a > 0:  # a constant: corner 0's relative displacement is zero and adds nothing
+                u = node_u[n] - u_0
+                if wp.static(REMAINDER):
+                    u += node_u_lo[n] - lo_0
+                grad_u += wp.outer(u, b)
+                q0 += hs[0] * u
+                q1 += hs[1] * u
+                q2 += hs[2] * u
+                q3 += hs[3] * u
             if wp.static(RATES):
                 grad_v += wp.outer(v, b)
             else:
                 div_v += wp.cw_mul(v, b)
-            x01 = hp[0] * u
-            x23 = hp[2] * u
-            s01 = wp.where(hp[1] > 0.0, s01 + x01, s01)
-            t01 = wp.where(hp[1] > 0.0, t01, t01 + x01)
-            s23 = wp.where(hp[3] > 0.0, s23 + x23, s23)
-            t23 = wp.where(hp[3] > 0.0, t23, t23 + x23)
             if wp.static(RATES):
-                xd01 = hp[0] * v
-                xd23 = hp[2] * v
-                sd01 = wp.where(hp[1] > 0.0, sd01 + xd01, sd01)
-                td01 = wp.where(hp[1] > 0.0, td01, td01 + xd01)
-                sd23 = wp.where(hp[3] > 0.0, sd23 + xd23, sd23)
-                td23 = wp.where(hp[3] > 0.0, td23, td23 + xd23)
+                qd0 += hs[0] * v
+                qd1 += hs[1] * v
+                qd2 += hs[2] * v
+                qd3 += hs[3] * v
         # q_α = Σ h_αI u_I − G y_α (the linear part of the field removed: γ_α ⟂ every linear field)
         y0 = class_hourglass_x[c, 0]
         y1 = class_hourglass_x[c, 1]
         y2 = class_hourglass_x[c, 2]
         y3 = class_hourglass_x[c, 3]
-        q0 = (s01 + t01) - grad_u * y0
-        q1 = (s01 - t01) - grad_u * y1
-        q2 = (s23 + t23) - grad_u * y2
-        q3 = (s23 - t23) - grad_u * y3
-        qd0 = wp.vec3(0.0)
-        qd1 = wp.vec3(0.0)
-        qd2 = wp.vec3(0.0)
-        qd3 = wp.vec3(0.0)
+        q0 -= grad_u * y0
+        q1 -= grad_u * y1
+        q2 -= grad_u * y2
+        q3 -= grad_u * y3
         if wp.static(RATES):
-            qd0 = (sd01 + td01) - grad_v * y0
-            qd1 = (sd01 - td01) - grad_v * y1
-            qd2 = (sd23 + td23) - grad_v * y2
-            qd3 = (sd23 - td23) - grad_v * y3
+            qd0 -= grad_v * y0
+            qd1 -= grad_v * y1
+            qd2 -= grad_v * y2
+            qd3 -= grad_v * y3
 
         eps = 0.5 * (grad_u + wp.transpose(grad_u))
         evol = div_v[0] + div_v[1] + div_v[2]  # volumetric strain rate [1/s] (or increment, static)
@@ -414,21 +408,16 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
                 energy_hg = (1.0 - gsum_hg) * energy_hg + arm_energy
                 diss_hg += arm_diss
 
-        # f_I = (V σ − Σ_α Q_α ⊗ y_α) b_I + Σ_α h_αI Q_α
-        P = vol * sigma - (wp.outer(Q0, y0) + wp.outer(Q1, y1) + wp.outer(Q2, y2) + wp.outer(Q3, y3))
-        # Σ_α h_αI Q_α = h_0I (Q_0 ± Q_1) + h_2I (Q_2 ± Q_3)
-        A01 = Q0 + Q1
-        B01 = Q0 - Q1
-        A23 = Q2 + Q3
-        B23 = Q2 - Q3
-        gather = hex_force_out.shape[0] > 0
+        # −f_I = (Σ_α Q_α ⊗ y_α − V σ) b_I − Σ_α h_αI Q_α: the element's reaction on its nodes,
+        # formed negated (the sign folds into the table's constants instead of 24 negations)
+        P = (wp.outer(Q0, y0) + wp.outer(Q1, y1) + wp.outer(Q2, y2) + wp.outer(Q3, y3)) - vol * sigma
         for a in range(8):
-            hp = HOURGLASS_PAIRS[a]
-            f = P * class_b[c, a] + (hp[0] * wp.where(hp[1] > 0.0, A01, B01) + hp[2] * wp.where(hp[3] > 0.0, A23, B23))
-            if gather:
-                hex_force_out[a, e] = -f  # summed per node by the integrator (no atomics)
+            hs = HOURGLASS_SIGNS[a]
+            f = P * class_b[c, a] - hs[0] * Q0 - hs[1] * Q1 - hs[2] * Q2 - hs[3] * Q3
+            if wp.static(GATHER):
+                hex_force_out[a, e] = f  # summed per node by the integrator (no atomics)
             else:
-                wp.atomic_sub(node_f, hex_nodes[e, a], f)
+                wp.atomic_add(node_f, hex_nodes[e, a], f)
 
         if wp.static(ENERGY):
             hex_energy_out[e] = wp.vec2(energy_strain, energy_hg)

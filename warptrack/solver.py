@@ -173,9 +173,10 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     if model.hex_count == 0:
         return
     energy = energy_out.shape[0] > 0
+    gather, remainder = hex_force.shape[0] > 0, node_u_lo.shape[0] > 0
     for g, (prony, ids, first) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
-            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0),
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, gather, remainder),
             dim=ids.shape[0],
             inputs=[
                 ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_hourglass_x,
