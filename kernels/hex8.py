@@ -9,9 +9,8 @@ are not stored: with G = Σ_I u_I ⊗ b_I,
     ε = sym G,    q_α = Σ_I γ_αI u_I = Σ_I h_αI u_I − G y_α,
     f_I^int = V σ b_I + Σ_α Q_α γ_αI = (V σ − Σ_α Q_α ⊗ y_α) b_I + Σ_α h_αI Q_α,
 
-so a corner costs its b_I and signed sums instead of four loaded γ values (benchmarks/NOTES.md §35),
-
-where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
+so a corner costs its b_I and signed sums (taken in pairs, HOURGLASS_PAIRS) instead of four
+loaded γ values (benchmarks/NOTES.md §35), where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
 Q_α = c_hg q̇_α (viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
 K from the element's geometry and material, no coefficient; ``warptrack/hourglass.py``).
 References: Flanagan & Belytschko, IJNME 17 (1981) 679–706; Belytschko, Liu & Moran, *Nonlinear
@@ -37,7 +36,6 @@ RELAX_DEVIATORIC = wp.constant(1)
 
 #: Flanagan–Belytschko hourglass base vectors h_α = (ξη, ηζ, ζξ, ξηζ) at the C3D8 corners, row I
 #: = corner I (the host's warptrack.mesh.HEX_HOURGLASS_BASE, transposed; a test checks they agree).
-#: Indexed with the unrolled corner loop's constant, the ±1 products fold into additions.
 HEX_HOURGLASS_SIGNS = (
     (1.0, 1.0, 1.0, -1.0),
     (-1.0, 1.0, -1.0, 1.0),
@@ -48,8 +46,13 @@ HEX_HOURGLASS_SIGNS = (
     (1.0, 1.0, 1.0, 1.0),
     (-1.0, 1.0, -1.0, -1.0),
 )
-HOURGLASS_SIGNS = wp.constant(wp.types.matrix(shape=(8, 4), dtype=wp.float32)(
-    *[x for row in HEX_HOURGLASS_SIGNS for x in row]))
+#: The table in pairs (the kernels' form), row I = (h_0I, [h_1I = h_0I], h_2I, [h_3I = h_2I])
+#: with [·] 1 or 0: a corner adds ±u_I to one of the two sums S = Σ_{h_0=h_1} h_0 u, T = Σ_{h_0≠h_1} h_0 u
+#: (q_0 = S + T, q_1 = S − T) and to one of U, V (q_2 = U + V, q_3 = U − V): 6 additions instead
+#: of 12; its hourglass force is h_0I (Q_0 ± Q_1) + h_2I (Q_2 ± Q_3), two vector additions
+#: instead of four. The selects on the table's constants fold away in the unrolled loops.
+HOURGLASS_PAIRS = wp.constant(wp.types.matrix(shape=(8, 4), dtype=wp.float32)(
+    *[x for h in HEX_HOURGLASS_SIGNS for x in (h[0], float(h[1] == h[0]), h[2], float(h[3] == h[2]))]))
 
 #: below this Δt/τ the Prony factor (τ/Δt)(1 − e^(−Δt/τ)) is evaluated by its Taylor series
 PRONY_SERIES_LIMIT = wp.constant(1.0e-3)
@@ -91,6 +94,15 @@ def prony_factor(x: float) -> float:
     if x < PRONY_SERIES_LIMIT:
         return 1.0 - 0.5 * x + x * x / 6.0
     return (1.0 - wp.exp(-x)) / x
+
+
+@wp.func
+def add_pairs(hp: wp.vec4, x: wp.vec3, s01: wp.vec3, t01: wp.vec3, s23: wp.vec3, t23: wp.vec3):
+    """The pair sums (HOURGLASS_PAIRS) with corner row ``hp`` of value ``x`` added."""
+    x01 = hp[0] * x
+    x23 = hp[2] * x
+    return (wp.where(hp[1] > 0.0, s01 + x01, s01), wp.where(hp[1] > 0.0, t01, t01 + x01),
+            wp.where(hp[3] > 0.0, s23 + x23, s23), wp.where(hp[3] > 0.0, t23, t23 + x23))
 
 
 def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
@@ -206,14 +218,15 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         grad_u = wp.mat33(0.0)
         grad_v = wp.mat33(0.0)
         div_v = wp.vec3(0.0)  # the diagonal of grad_v, when the rest is not needed
-        q0 = wp.vec3(0.0)
-        q1 = wp.vec3(0.0)
-        q2 = wp.vec3(0.0)
-        q3 = wp.vec3(0.0)
-        qd0 = wp.vec3(0.0)
-        qd1 = wp.vec3(0.0)
-        qd2 = wp.vec3(0.0)
-        qd3 = wp.vec3(0.0)
+        # pair sums of h_αI u_I (HOURGLASS_PAIRS): q_0 = S + T, q_1 = S − T, q_2 = U + V, q_3 = U − V
+        s01 = wp.vec3(0.0)
+        t01 = wp.vec3(0.0)
+        s23 = wp.vec3(0.0)
+        t23 = wp.vec3(0.0)
+        sd01 = wp.vec3(0.0)  # and of h_αI v_I
+        td01 = wp.vec3(0.0)
+        sd23 = wp.vec3(0.0)
+        td23 = wp.vec3(0.0)
         # displacements relative to corner 0 (Σ b_a = Σ γ_a = 0: a rigid translation drops out):
         # the float32 difference of nearby values is exact, and with the integrator's remainders it
         # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
@@ -227,39 +240,36 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
             n = hex_nodes[e, a]
             v = node_v[n]
             b = class_b[c, a]
-            hs = HOURGLASS_SIGNS[a]  # ±1, a compile-time constant in the unrolled loop
+            hp = HOURGLASS_PAIRS[a]  # compile-time constants in the unrolled loop
             if a > 0:  # a constant: corner 0's relative displacement is zero and adds nothing
                 u = node_u[n] - u_0
                 if wp.static(REMAINDER):
                     u += node_u_lo[n] - lo_0
                 grad_u += wp.outer(u, b)
-                q0 += hs[0] * u
-                q1 += hs[1] * u
-                q2 += hs[2] * u
-                q3 += hs[3] * u
+                s01, t01, s23, t23 = add_pairs(hp, u, s01, t01, s23, t23)
             if wp.static(RATES):
                 grad_v += wp.outer(v, b)
+                sd01, td01, sd23, td23 = add_pairs(hp, v, sd01, td01, sd23, td23)
             else:
                 div_v += wp.cw_mul(v, b)
-            if wp.static(RATES):
-                qd0 += hs[0] * v
-                qd1 += hs[1] * v
-                qd2 += hs[2] * v
-                qd3 += hs[3] * v
         # q_α = Σ h_αI u_I − G y_α (the linear part of the field removed: γ_α ⟂ every linear field)
         y0 = class_hourglass_x[c, 0]
         y1 = class_hourglass_x[c, 1]
         y2 = class_hourglass_x[c, 2]
         y3 = class_hourglass_x[c, 3]
-        q0 -= grad_u * y0
-        q1 -= grad_u * y1
-        q2 -= grad_u * y2
-        q3 -= grad_u * y3
+        q0 = (s01 + t01) - grad_u * y0
+        q1 = (s01 - t01) - grad_u * y1
+        q2 = (s23 + t23) - grad_u * y2
+        q3 = (s23 - t23) - grad_u * y3
+        qd0 = wp.vec3(0.0)
+        qd1 = wp.vec3(0.0)
+        qd2 = wp.vec3(0.0)
+        qd3 = wp.vec3(0.0)
         if wp.static(RATES):
-            qd0 -= grad_v * y0
-            qd1 -= grad_v * y1
-            qd2 -= grad_v * y2
-            qd3 -= grad_v * y3
+            qd0 = (sd01 + td01) - grad_v * y0
+            qd1 = (sd01 - td01) - grad_v * y1
+            qd2 = (sd23 + td23) - grad_v * y2
+            qd3 = (sd23 - td23) - grad_v * y3
 
         eps = 0.5 * (grad_u + wp.transpose(grad_u))
         evol = div_v[0] + div_v[1] + div_v[2]  # volumetric strain rate [1/s] (or increment, static)
@@ -411,9 +421,13 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         # −f_I = (Σ_α Q_α ⊗ y_α − V σ) b_I − Σ_α h_αI Q_α: the element's reaction on its nodes,
         # formed negated (the sign folds into the table's constants instead of 24 negations)
         P = (wp.outer(Q0, y0) + wp.outer(Q1, y1) + wp.outer(Q2, y2) + wp.outer(Q3, y3)) - vol * sigma
+        A01 = Q0 + Q1
+        B01 = Q0 - Q1
+        A23 = Q2 + Q3
+        B23 = Q2 - Q3
         for a in range(8):
-            hs = HOURGLASS_SIGNS[a]
-            f = P * class_b[c, a] - hs[0] * Q0 - hs[1] * Q1 - hs[2] * Q2 - hs[3] * Q3
+            hp = HOURGLASS_PAIRS[a]
+            f = P * class_b[c, a] - (hp[0] * wp.where(hp[1] > 0.0, A01, B01) + hp[2] * wp.where(hp[3] > 0.0, A23, B23))
             if wp.static(GATHER):
                 hex_force_out[a, e] = f  # summed per node by the integrator (no atomics)
             else:
