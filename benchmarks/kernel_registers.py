@@ -1,4 +1,5 @@
-"""Registers, stack and spills of the solver's CUDA kernels for one GPU architecture, without a GPU.
+"""Registers, stack, spills and machine-instruction counts of the solver's CUDA kernels for one GPU
+architecture, without a GPU.
 
     python benchmarks/kernel_registers.py [--arch 90] [--out benchmarks/results/registers_sm90.json]
 
@@ -44,6 +45,25 @@ def occupancy(registers: int, block_dim: int) -> float:
     return blocks * (block_dim // 32) / MAX_WARPS_PER_SM
 
 
+def sass_sizes(cubin: Path) -> dict[str, int]:
+    """Machine instructions per kernel of a cubin: each ``.text.<kernel>`` section's size over the
+    16 bytes of an sm_70+ instruction (a static count: both sides of every branch, and the
+    padding at the section's end; no CUDA tool needed, the ELF section headers are read)."""
+    import struct
+
+    d = cubin.read_bytes()
+    shoff = struct.unpack_from("<Q", d, 0x28)[0]
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", d, 0x3A)
+    headers = [struct.unpack_from("<IIQQQQIIQQ", d, shoff + i * shentsize) for i in range(shnum)]
+    names = headers[shstrndx][4]
+    out = {}
+    for h in headers:
+        name = d[names + h[0]:d.index(b"\0", names + h[0])].decode()
+        if name.startswith(".text."):
+            out[name[6:]] = h[5] // 16
+    return out
+
+
 def ptxas_report(ptx: Path, arch: int, work: Path) -> list[dict]:
     """Per-kernel ptxas -v figures of one PTX file."""
     text = ptx.read_text().replace("\0", "")
@@ -68,6 +88,11 @@ def ptxas_report(ptx: Path, arch: int, work: Path) -> list[dict]:
             name = None
     if r.returncode != 0 and not rows:
         rows.append({"kernel": ptx.name, "error": r.stderr.strip()[:500]})
+    elif (work / "k.cubin").exists():
+        sizes = sass_sizes(work / "k.cubin")
+        for row in rows:
+            if row["kernel"] in sizes:
+                row["sass_instructions"] = sizes[row["kernel"]]
     return rows
 
 
@@ -88,7 +113,9 @@ def main(argv=None):
     for (prony, energy) in [(False, False), (False, True), (True, False), (True, True)]:
         for mode_name, mode in HOURGLASS_MODES.items():
             for consecutive in (False, True):  # an id list, or ids numbered by the kernel (§34)
-                k = hex8.hex8_force_kernel(prony, mode, energy, consecutive)
+                # the step's variants: corner forces gathered, the remainder read, u/u_lo/v packed (§35)
+                k = hex8.hex8_force_kernel(prony, mode, energy, consecutive, gather=True, remainder=True,
+                                           packed=True)
                 modules[f"hex8[prony={prony}, hourglass={mode_name}, energy={energy}, "
                         f"consecutive={consecutive}]"] = k.module
     for incidence in (0, 8):  # CSR (the track's meshes), padded (a structured mesh; benchmarks/NOTES.md §34)
@@ -105,7 +132,8 @@ def main(argv=None):
                         r["occupancy_at_block_dim"] = occupancy(r["registers"], args.block_dim)
                     rows.append(r)
                     print(f"{label:60} {r.get('kernel', '')[:48]:48} {r.get('registers', '?'):>4} regs "
-                          f"spill {r.get('spill_stores_B', '?')} B", flush=True)
+                          f"spill {r.get('spill_stores_B', '?')} B {r.get('sass_instructions', '?')} instructions",
+                          flush=True)
     out = args.out or f"benchmarks/results/registers_sm{args.arch}.json"
     write_json(out, {"benchmark": "kernel_registers", "arch": args.arch, "block_dim": args.block_dim,
                      "warp_version": wp.config.version, "git_commit": git_commit(), "kernels": rows})

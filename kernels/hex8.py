@@ -106,7 +106,7 @@ def add_pairs(hp: wp.vec4, x: wp.vec3, s01: wp.vec3, t01: wp.vec3, s23: wp.vec3,
 
 
 def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
-                      gather: bool = True, remainder: bool = True):
+                      gather: bool = True, remainder: bool = True, packed: bool = False):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
     HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
@@ -115,14 +115,17 @@ def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bo
     branch on the list's length instead made the Prony variant take 168 registers, not 128);
     ``gather``: the corner forces are written to ``hex_force_out`` (else subtracted atomically
     from ``node_f``); ``remainder``: ``node_u_lo`` holds the displacement's remainder (else it is
-    empty and not read). As runtime branches these two kept both paths' code and registers (the
+    empty and not read); ``packed``: u, its remainder and v are read from the rows of
+    ``node_kinematics`` (3, N), one address computation per corner instead of three (Warp indexes
+    each array with its own runtime stride and negative-index wrap). As runtime branches these two kept both paths' code and registers (the
     enhanced Prony variant took 145 registers instead of 128; benchmarks/NOTES.md §35).
     A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
     (benchmarks/NOTES.md §9; capping them spills and was slower, §34). Variants are made on
     first use and cached; each is its own Warp module (compiled once, then loaded from the
     kernel cache)."""
-    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive), bool(gather), bool(remainder))
+    key = (bool(prony), int(hourglass), bool(energy), bool(consecutive), bool(gather), bool(remainder),
+           bool(packed))
     kernel = _VARIANTS.get(key)
     if kernel is None:
         kernel = _VARIANTS[key] = _make_hex8_force_kernel(*key)
@@ -133,7 +136,7 @@ _VARIANTS = {}
 
 
 def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTIVE: bool = False,
-                            GATHER: bool = True, REMAINDER: bool = True):
+                            GATHER: bool = True, REMAINDER: bool = True, PACKED: bool = False):
     RATES = PRONY or HOURGLASS == HOURGLASS_VISCOUS  # the hourglass rates are needed
     RELAX_HG = PRONY and (HOURGLASS == HOURGLASS_STIFFNESS or HOURGLASS == HOURGLASS_ENHANCED)
     STIFFNESS = HOURGLASS == HOURGLASS_STIFFNESS
@@ -169,6 +172,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         node_u: wp.array(dtype=wp.vec3),
         node_u_lo: wp.array(dtype=wp.vec3),
         node_v: wp.array(dtype=wp.vec3),
+        node_kinematics: wp.array2d(dtype=wp.vec3),
         hex_prony_in: wp.array(dtype=vec6),
         hex_dissipation_in: wp.array(dtype=wp.vec3d),
         hex_bulk_pressure_in: wp.array(dtype=float),
@@ -194,7 +198,8 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         no atomics), otherwise subtracted atomically from ``node_f``.
 
         ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo; REMAINDER) or
-        empty (not read).
+        empty (not read). In a PACKED variant ``node_kinematics`` rows 0, 1, 2 are ``node_u``,
+        ``node_u_lo`` and ``node_v`` (State.packed_kinematics) and are read instead.
         ``node_v`` is the velocity v_{n-1/2} [m/s] in a dynamic step (the strain increment is
         ``increment_scale`` = Δt times its strain rate); in a quasi-static step it holds the
         displacement increment [m] and ``increment_scale`` is 1, ``dynamic`` 0 (no rate terms).
@@ -232,19 +237,35 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         # resolves the deformation of a small stiff cell riding on a millimetre settlement, where
         # Σ u_a ⊗ b_a of the absolute values would round the translation into stress noise
         n0 = hex_nodes[e, 0]
-        u_0 = node_u[n0]
+        u_0 = wp.vec3(0.0)
         lo_0 = wp.vec3(0.0)
-        if wp.static(REMAINDER):
-            lo_0 = node_u_lo[n0]
+        if wp.static(PACKED):
+            u_0 = node_kinematics[0, n0]
+            if wp.static(REMAINDER):
+                lo_0 = node_kinematics[1, n0]
+        else:
+            u_0 = node_u[n0]
+            if wp.static(REMAINDER):
+                lo_0 = node_u_lo[n0]
         for a in range(8):
             n = hex_nodes[e, a]
-            v = node_v[n]
+            v = wp.vec3(0.0)
+            if wp.static(PACKED):
+                v = node_kinematics[2, n]
+            else:
+                v = node_v[n]
             b = class_b[c, a]
             hp = HOURGLASS_PAIRS[a]  # compile-time constants in the unrolled loop
             if a > 0:  # a constant: corner 0's relative displacement is zero and adds nothing
-                u = node_u[n] - u_0
-                if wp.static(REMAINDER):
-                    u += node_u_lo[n] - lo_0
+                u = wp.vec3(0.0)
+                if wp.static(PACKED):
+                    u = node_kinematics[0, n] - u_0
+                    if wp.static(REMAINDER):
+                        u += node_kinematics[1, n] - lo_0
+                else:
+                    u = node_u[n] - u_0
+                    if wp.static(REMAINDER):
+                        u += node_u_lo[n] - lo_0
                 grad_u += wp.outer(u, b)
                 s01, t01, s23, t23 = add_pairs(hp, u, s01, t01, s23, t23)
             if wp.static(RATES):

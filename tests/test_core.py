@@ -16,7 +16,7 @@ from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
 from warptrack.mesh import MeshError
 from warptrack.model import Control
-from warptrack.solver import ExplicitSolver, SolverConfig
+from warptrack.solver import ExplicitSolver, SolverConfig, eval_hex8_forces
 
 
 def _check(results):
@@ -456,3 +456,34 @@ def test_cpu_threads_is_one_on_cuda_and_with_atomics():
         b.add_material(Material(name="m", density=2000.0, youngs_modulus=1e8, poisson=0.3))
         b.add_block("a", (0, 0, 0), (1, 1, 1), (2, 2, 2), 0)
         assert ExplicitSolver(b.finalize("cuda:0"), SolverConfig(cpu_threads=4)).cpu_threads_used == 1
+
+
+def test_packed_kinematics_read_the_same_values(device):
+    """The element kernel reads u, its remainder and v either from the rows of the state's one
+    (3, N) allocation (State.packed_kinematics, the step's path) or from the three arrays apart
+    (static solves): the same values, so the same forces, energies and histories bit for bit.
+    Replacing an attribute by another array ends the packing (None: read apart), so a step never
+    reads stale rows."""
+    model = V.cantilever((6, 2, 2), device, distort=0.2)[0]
+    solver = ExplicitSolver(model, SolverConfig())
+    a, b = model.state(), model.state()
+    rng = np.random.default_rng(4)
+    N = model.node_count
+    a.set_displacement(rng.normal(size=(N, 3)) * 1e-4)
+    a.node_v.assign((rng.normal(size=(N, 3)) * 1e-2).astype(np.float32))
+    kin = a.packed_kinematics()
+    assert kin is not None and kin.shape == (3, N)
+    out = []
+    for packed in (kin, None):
+        f = wp.zeros(N, dtype=wp.vec3, device=model.device)
+        eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), a.node_u,
+                         a.node_v, a.hex_prony, a.hex_dissipation, 1e-6, 1e-6, 0.06, 1.2, 1, b.hex_prony,
+                         b.hex_energy, b.hex_dissipation, b.hex_stress, f, None, a.hex_bulk_pressure,
+                         b.hex_bulk_pressure, a.node_u_lo, node_kinematics=packed)
+        out.append((f.numpy(), b.hex_energy.numpy().copy()))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert np.abs(out[0][0]).max() > 0
+    a.node_v = wp.clone(a.node_v)
+    assert a.packed_kinematics() is None
+    assert "_node_kinematics" not in a.arrays()

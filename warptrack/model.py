@@ -156,9 +156,11 @@ class State:
         N, M, C, F = model.node_count, model.hex_count, model.connector_count, model.face_count
         e = 1 if track_energy else 0
         self.track_energy = track_energy
-        self.node_u = wp.zeros(N, dtype=wp.vec3, device=d)
-        self.node_u_lo = wp.zeros(N, dtype=wp.vec3, device=d)
-        self.node_v = wp.zeros(N, dtype=wp.vec3, device=d)
+        # u, its remainder and v are the rows of one (3, N) allocation: the element kernel reads
+        # all three with one address computation per corner (kernels/hex8.py, PACKED; each row
+        # is an ordinary contiguous array)
+        self._node_kinematics = wp.zeros((3, N), dtype=wp.vec3, device=d)
+        self.node_u, self.node_u_lo, self.node_v = (self._node_kinematics[k] for k in range(3))
         self.time = wp.zeros(1, dtype=wp.float64, device=d)
         self.hex_prony = wp.zeros(model.prony_history_count, dtype=vec6, device=d)
         self.hex_energy = wp.zeros(M * e, dtype=wp.vec2, device=d)
@@ -191,9 +193,22 @@ class State:
         """u [m] (N×3, float64): the float32 value plus its remainder (host copy)."""
         return self.node_u.numpy().astype(np.float64) + self.node_u_lo.numpy().astype(np.float64)
 
+    def packed_kinematics(self) -> wp.array | None:
+        """(u, u_lo, v) as the rows of one (3, N) array, or None when an attribute no longer
+        views its row (it was replaced by another array): the element kernel then reads the
+        three arrays apart."""
+        k = self._node_kinematics
+        rows = (self.node_u, self.node_u_lo, self.node_v)
+        stride = k.strides[0]
+        if all(r.ptr == k.ptr + i * stride and r.shape == k.shape[1:] and r.is_contiguous
+               for i, r in enumerate(rows)):
+            return k
+        return None
+
     def arrays(self) -> dict[str, wp.array]:
-        """All device arrays of the state, by name (extensions' arrays included)."""
-        out = {k: v for k, v in vars(self).items() if isinstance(v, wp.array)}
+        """All device arrays of the state, by name (extensions' arrays included; not the packed
+        array behind ``node_u``, ``node_u_lo`` and ``node_v``)."""
+        out = {k: v for k, v in vars(self).items() if isinstance(v, wp.array) and not k.startswith("_")}
         for name, ext in self.extensions.items():
             for k, v in vars(ext).items():
                 if isinstance(v, wp.array):

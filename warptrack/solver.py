@@ -155,7 +155,8 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      prony_in, dissipation_in, dt, increment_scale, bulk_linear, bulk_quadratic,
                      dynamic, prony_out, energy_out, dissipation_out, stress_out, node_f, hex_force=None,
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
-                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None):
+                     block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None,
+                     node_kinematics=None):
     """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
@@ -164,7 +165,10 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     stream per element group (None: the device's current stream for all). ``groups``: the
     element groups [(has Prony terms, element ids, first)] to launch (None: ``model.hex_groups``,
     all of them; a slice of a group's ids computes those elements only; ``first`` ≥ 0: the ids
-    are first, first + 1, …, and the kernel numbers them without reading the list)."""
+    are first, first + 1, …, and the kernel numbers them without reading the list).
+    ``node_kinematics``: (u, u_lo, v) as the rows of one (3, N) array
+    (State.packed_kinematics(), rows equal to ``node_u``, ``node_u_lo``, ``node_v``), read in
+    their place with one address computation per corner; None: the three arrays apart."""
     if hex_force is None:
         hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
@@ -174,9 +178,12 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
         return
     energy = energy_out.shape[0] > 0
     gather, remainder = hex_force.shape[0] > 0, node_u_lo.shape[0] > 0
+    packed = node_kinematics is not None
+    if not packed:
+        node_kinematics = _empty(model, (0, 0), wp.vec3)
     for g, (prony, ids, first) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
-            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, gather, remainder),
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, gather, remainder, packed),
             dim=ids.shape[0],
             inputs=[
                 ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_hourglass_x,
@@ -185,7 +192,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                 model.material_lambda, model.material_mu, model.material_density, model.material_wave_speed,
                 model.material_prony_start, model.material_prony_count, model.material_relax,
                 model.prony_g, model.prony_tau, int(model.prony_stride),
-                node_u, node_u_lo, node_v, prony_in, dissipation_in, bulk_pressure_in,
+                node_u, node_u_lo, node_v, node_kinematics, prony_in, dissipation_in, bulk_pressure_in,
                 float(dt), float(increment_scale), float(bulk_linear), float(bulk_quadratic), int(dynamic),
             ],
             outputs=[prony_out, energy_out, dissipation_out, bulk_pressure_out, stress_out, hex_force, node_f],
@@ -681,6 +688,7 @@ class ExplicitSolver:
             state_out.hex_dissipation, state_out.hex_stress, node_f, hex_force,
             state_in.hex_bulk_pressure, state_out.hex_bulk_pressure, state_in.node_u_lo,
             block_dim=cfg.element_block_dim, group_streams=group_streams, groups=groups,
+            node_kinematics=state_in.packed_kinematics(),
         )
 
     def eval_springs(self, node_u, node_v, energy_in, rate_in, dt, damping_on, force_out, energy_out, rate_out,
