@@ -188,13 +188,13 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         hex_dissipation_out: wp.array(dtype=wp.vec3d),
         hex_bulk_pressure_out: wp.array(dtype=float),
         hex_stress_out: wp.array(dtype=vec6),
-        hex_force_out: wp.array3d(dtype=float),
+        hex_force_out: wp.array2d(dtype=wp.vec3),
         node_f: wp.array(dtype=wp.vec3),
     ):
         """Internal force of hexahedron ``hex_ids[tid]`` (``hex_first`` + tid in a CONSECUTIVE
         variant, where ``hex_ids`` is not read) [N]: written per element corner to
-        ``hex_force_out`` (3, 8, M: component k of corner a in [k, a, e], so that
-        neighbouring threads write neighbouring floats) in a GATHER variant (the integrator gathers it per node: deterministic,
+        ``hex_force_out`` (8, M: corner-major, so that neighbouring threads write neighbouring
+        entries) when that array is not empty (the integrator gathers it per node: deterministic,
         no atomics), otherwise subtracted atomically from ``node_f``.
 
         ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo; REMAINDER) or
@@ -449,10 +449,8 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         for a in range(8):
             hp = HOURGLASS_PAIRS[a]
             f = P * class_b[c, a] - (hp[0] * wp.where(hp[1] > 0.0, A01, B01) + hp[2] * wp.where(hp[3] > 0.0, A23, B23))
-            if wp.static(GATHER):  # summed per node by the integrator (no atomics)
-                hex_force_out[0, a, e] = f[0]  # one row per component, corner-major within
-                hex_force_out[1, a, e] = f[1]
-                hex_force_out[2, a, e] = f[2]
+            if wp.static(GATHER):
+                hex_force_out[a, e] = f  # summed per node by the integrator (no atomics)
             else:
                 wp.atomic_add(node_f, hex_nodes[e, a], f)
 

@@ -85,7 +85,7 @@ def _make_integrate_nodes(K: int):
         node_hex_slots: wp.array2d(dtype=wp.int32),
         node_hex_start: wp.array(dtype=wp.int32),
         node_hex_slot: wp.array(dtype=wp.int32),
-        hex_force: wp.array2d(dtype=float),
+        hex_force: wp.array(dtype=wp.vec3),
         # State in:
         node_u: wp.array(dtype=wp.vec3),
         node_u_lo: wp.array(dtype=wp.vec3),
@@ -112,8 +112,7 @@ def _make_integrate_nodes(K: int):
         v_{n+1/2})/2 [J]. The force buffers are zeroed after use (saves two memsets per step);
         in the padded variant an empty one (nothing in the model adds to it) is skipped. The
         padded variant reads ``node_free_code`` (bit d set: DOF d free) and ``node_hex_slots[k, i]``
-        (the k-th corner entry of node i, −1: none; its force is column s of ``hex_force``,
-        (3, 8M), one row per component), the CSR variant
+        (the k-th corner entry of node i in ``hex_force``, −1: none), the CSR variant
         ``node_free`` and ``node_hex_slot[node_hex_start[i]:node_hex_start[i + 1]]``; each leaves
         the other's arrays unread. Node 0's thread advances time. A launch takes the nodes
         ``node_start`` … ``node_start`` + dim − 1."""
@@ -139,7 +138,7 @@ def _make_integrate_nodes(K: int):
                 for k in range(wp.static(K)):
                     s = node_hex_slots[k, i]
                     if s >= 0:
-                        f += wp.vec3(hex_force[0, s], hex_force[1, s], hex_force[2, s])
+                        f += hex_force[s]
             free = wp.vec3(float(code & 1), float((code >> 1) & 1), float((code >> 2) & 1))
             f_ext = f_ext + m * gravity
             f_damp = -mass_damping * m * v
@@ -155,8 +154,7 @@ def _make_integrate_nodes(K: int):
             f = node_f[i]
             if hex_force.shape[0] > 0:  # element forces per corner, gathered in a fixed order
                 for k in range(node_hex_start[i], node_hex_start[i + 1]):
-                    s = node_hex_slot[k]
-                    f += wp.vec3(hex_force[0, s], hex_force[1, s], hex_force[2, s])
+                    f += hex_force[node_hex_slot[k]]
             a = (f + f_ext + f_damp) / m
             node_f[i] = wp.vec3(0.0)
             node_f_ext[i] = wp.vec3(0.0)

@@ -157,7 +157,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
                      bulk_pressure_in=None, bulk_pressure_out=None, node_u_lo=None,
                      block_dim: int = ELEMENT_BLOCK_DIM, group_streams=None, groups=None,
                      node_kinematics=None):
-    """Internal forces of all hexahedra: per corner into ``hex_force`` (3, 8, M) if given (gathered
+    """Internal forces of all hexahedra: per corner into ``hex_force`` (8, M) if given (gathered
     by :func:`integrate_nodes`), else subtracted from ``node_f`` [N]. ``bulk_pressure_in/out``
     (State.hex_bulk_pressure) carry the viscous pressure between steps for the dissipation
     account; without them no bulk-viscosity dissipation is booked. ``node_u_lo`` (State.node_u_lo)
@@ -170,7 +170,7 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     (State.packed_kinematics(), rows equal to ``node_u``, ``node_u_lo``, ``node_v``), read in
     their place with one address computation per corner; None: the three arrays apart."""
     if hex_force is None:
-        hex_force = _empty(model, (0, 0, 0), float)
+        hex_force = _empty(model, (0, 8), wp.vec3)
     bulk_pressure_in = _empty(model, 0, float) if bulk_pressure_in is None else bulk_pressure_in
     bulk_pressure_out = _empty(model, 0, float) if bulk_pressure_out is None else bulk_pressure_out
     node_u_lo = _empty(model, 0, wp.vec3) if node_u_lo is None else node_u_lo
@@ -359,7 +359,7 @@ def integrate_nodes(model: Model, state_in: State, node_f, node_f_ext, control: 
                     state_out: State, hex_force_corners, nodes: tuple[int, int] | None = None,
                     buffers_used: tuple[bool, bool] = (True, True)):
     """Central-difference update of all nodes and of the time, gathering the element forces from
-    ``hex_force_corners`` ((3, 8M): component, corner entry a·M + e); clears ``node_f`` and ``node_f_ext`` for the next step.
+    ``hex_force_corners`` (flat, 8M); clears ``node_f`` and ``node_f_ext`` for the next step.
     ``nodes``: (first, end) of the nodes to update (None: all; the time advances with node 0).
     The model's incidence layout picks the kernel variant
     (:func:`kernels.integrate.integrate_nodes_kernel`): the padded one (``node_hex_slots``)
@@ -564,22 +564,16 @@ class ExplicitSolver:
         self.node_f = wp.zeros(N, dtype=wp.vec3, device=d)
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
-        _empty(model, (0, 0), float)
-        _empty(model, (0, 0, 0), float)
-        _empty(model, (0, 0), wp.vec3)
+        _empty(model, (0, 8), wp.vec3)
         _empty(model, 0, wp.vec3)
         _empty(model, 0, wp.int32)
         _empty(model, 0, float)
         if self.config.force_assembly == "gather":
-            # one row per force component, corner-major within (entry a·M + e): a warp's 32
-            # consecutive elements write, and the integrator's 32 nodes read, 128 contiguous bytes
-            # per component instead of 384 strided by a vec3 (benchmarks/NOTES.md §35)
-            self.hex_force = wp.zeros((3, 8, model.hex_count), dtype=float, device=d)
+            self.hex_force = wp.zeros((8, model.hex_count), dtype=wp.vec3, device=d)  # corner-major
+            self._hex_force_flat = self.hex_force.flatten()
         else:  # atomics into node_f: no corner buffer
             self.hex_force = None
-        # the integrator's view of the same memory: (3, 8M), column a·M + e
-        self._hex_force_in = (_empty(model, (0, 0), float) if self.hex_force is None
-                              else self.hex_force.reshape((3, 8 * model.hex_count)))
+            self._hex_force_flat = _empty(model, 0, wp.vec3)
         self._empty_vec2 = _empty(model, 0, wp.vec2)
         self._empty_vec3d = _empty(model, 0, wp.vec3d)
         self._empty_vec2d = _empty(model, 0, wp.vec2d)
@@ -789,7 +783,7 @@ class ExplicitSolver:
                     main.wait_stream(side, event=join)
                 self._deferred_pending = False  # the join waited for it
             integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
-                            self._hex_force_in, buffers_used=self.force_buffers_used())
+                            self._hex_force_flat, buffers_used=self.force_buffers_used())
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
         if defer_extensions and self._side_streams:
@@ -836,7 +830,7 @@ class ExplicitSolver:
                         + [partial(self.eval_internal_forces, state_in, state_out, dt, self.node_f, self.hex_force,
                                    None, groups) for groups in self._cpu_slices])
         self._cpu_share([partial(integrate_nodes, self.model, state_in, self.node_f, self.node_f_ext, control, dt,
-                                 state_out, self._hex_force_in, nodes, self.force_buffers_used())
+                                 state_out, self._hex_force_flat, nodes, self.force_buffers_used())
                          for nodes in self._cpu_node_slices])
 
     def _cpu_share(self, tasks: list) -> None:
