@@ -565,6 +565,7 @@ class ExplicitSolver:
         self.node_f_ext = wp.zeros(N, dtype=wp.vec3, device=d)
         # unused optional kernel arguments: one cache, filled here, never inside a graph capture
         _empty(model, (0, 8), wp.vec3)
+        _empty(model, (0, 0), wp.vec3)
         _empty(model, 0, wp.vec3)
         _empty(model, 0, wp.int32)
         _empty(model, 0, float)
