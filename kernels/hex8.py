@@ -10,8 +10,10 @@ are not stored: with G = Σ_I u_I ⊗ b_I,
     f_I^int = V σ b_I + Σ_α Q_α γ_αI = (V σ − Σ_α Q_α ⊗ y_α) b_I + Σ_α h_αI Q_α,
 
 so a corner costs its b_I and signed sums (taken in pairs, HOURGLASS_PAIRS) instead of four
-loaded γ values (benchmarks/NOTES.md §35), where Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form, q_α = Σ_I γ_αI u_I),
-Q_α = c_hg q̇_α (viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
+loaded γ values (benchmarks/NOTES.md §35).
+
+Q_α [N] is the hourglass resultant of mode α: Q_α = k_hg q_α (stiffness form), Q_α = c_hg q̇_α
+(viscous form) or Q_α = Σ_β K_αβ q_β (enhanced: assumed-strain physical stabilisation,
 K from the element's geometry and material, no coefficient; ``warptrack/hourglass.py``).
 References: Flanagan & Belytschko, IJNME 17 (1981) 679–706; Belytschko, Liu & Moran, *Nonlinear
 Finite Elements*, §8.4; Belytschko & Bindeman, CMAME 105 (1993) 225–260; Puso, IJNME 49 (2000)
@@ -105,20 +107,23 @@ def add_pairs(hp: wp.vec4, x: wp.vec3, s01: wp.vec3, t01: wp.vec3, s23: wp.vec3,
             wp.where(hp[3] > 0.0, s23 + x23, s23), wp.where(hp[3] > 0.0, t23, t23 + x23))
 
 
-def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool = False,
-                      gather: bool = True, remainder: bool = True, packed: bool = False):
+def hex8_force_kernel(prony: bool, hourglass: int, energy: bool, consecutive: bool, *, gather: bool,
+                      remainder: bool, packed: bool):
     """The element-force kernel specialised at compile time (``wp.static``) for one element group
     and step kind: ``prony`` (the group's material has Prony terms), ``hourglass`` (a
     HOURGLASS_* mode) and ``energy`` (energies, dissipation and the bulk-viscosity pressure are
     accounted); ``consecutive``: the group's ids are consecutive, and the kernel numbers its
     elements from ``hex_first`` instead of reading ``hex_ids`` (one dependent load less; a
     branch on the list's length instead made the Prony variant take 168 registers, not 128);
-    ``gather``: the corner forces are written to ``hex_force_out`` (else subtracted atomically
-    from ``node_f``); ``remainder``: ``node_u_lo`` holds the displacement's remainder (else it is
-    empty and not read); ``packed``: u, its remainder and v are read from the rows of
+    ``gather``: the corner forces are written to ``hex_force_out`` (else added, negated,
+    atomically to ``node_f``); ``remainder``: ``node_u_lo`` holds the displacement's remainder
+    (else it is not read); ``packed``: u, its remainder and v are read from the rows of
     ``node_kinematics`` (3, N), one address computation per corner instead of three (Warp indexes
-    each array with its own runtime stride and negative-index wrap). As runtime branches these two kept both paths' code and registers (the
-    enhanced Prony variant took 145 registers instead of 128; benchmarks/NOTES.md §35).
+    each array with its own runtime stride and negative-index wrap). The kernel does not check
+    the arrays against these keys: the caller derives them from the arrays
+    (``warptrack.solver.eval_hex8_forces``). As runtime branches, ``gather`` and ``remainder``
+    kept both paths' code and registers (the enhanced Prony variant took 145 registers instead
+    of 128; benchmarks/NOTES.md §35).
     A variant carries only the arithmetic and the live values its case needs, so it
     uses fewer registers (more threads in flight) than one kernel with every branch
     (benchmarks/NOTES.md §9; capping them spills and was slower, §34). Variants are made on
@@ -192,10 +197,10 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         node_f: wp.array(dtype=wp.vec3),
     ):
         """Internal force of hexahedron ``hex_ids[tid]`` (``hex_first`` + tid in a CONSECUTIVE
-        variant, where ``hex_ids`` is not read) [N]: written per element corner to
-        ``hex_force_out`` (8, M: corner-major, so that neighbouring threads write neighbouring
-        entries) when that array is not empty (the integrator gathers it per node: deterministic,
-        no atomics), otherwise subtracted atomically from ``node_f``.
+        variant, where ``hex_ids`` is not read) [N]: its negation, the reaction on the nodes, is
+        written per element corner to ``hex_force_out`` (8, M: corner-major, so that
+        neighbouring threads write neighbouring entries) in a GATHER variant (the integrator
+        gathers it per node: deterministic, no atomics), otherwise added atomically to ``node_f``.
 
         ``node_u_lo`` is the displacement's float32 remainder (State.node_u_lo; REMAINDER) or
         empty (not read). In a PACKED variant ``node_kinematics`` rows 0, 1, 2 are ``node_u``,

@@ -458,32 +458,118 @@ def test_cpu_threads_is_one_on_cuda_and_with_atomics():
         assert ExplicitSolver(b.finalize("cuda:0"), SolverConfig(cpu_threads=4)).cpu_threads_used == 1
 
 
-def test_packed_kinematics_read_the_same_values(device):
+def _distorted_two_material_block(device, seed=6):
+    """A 3 × 2 × 2 block with moved interior nodes: a Prony lower layer, an elastic upper one."""
+    from warptrack.mesh import structured_block
+
+    rng = np.random.default_rng(seed)
+    size = np.array([0.3, 0.2, 0.2])
+    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
+    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
+    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
+    lower = nodes[hexes][:, :, 2].mean(axis=1) < 0.1
+    b = ModelBuilder()
+    mats = [b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
+                                    prony_g=(0.2, 0.3), prony_tau=(0.01, 1.0))),
+            b.add_material(Material(name="elastic", density=2400.0, youngs_modulus=3e9, poisson=0.2))]
+    for name, part, mat in (("lower", lower, mats[0]), ("upper", ~lower, mats[1])):
+        used, local = np.unique(hexes[part], return_inverse=True)
+        b.add_hexes(name, nodes[used], local.reshape(-1, 8), mat)
+    return b.finalize(device)
+
+
+def _element_pass(model, solver, a, b, packed, hex_force):
+    """One element pass of the step's kind (dynamic, energy on) from state ``a`` into ``b``."""
+    eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), a.node_u,
+                     a.node_v, a.hex_prony, a.hex_dissipation, 1e-5, 1e-5, 0.06, 1.2, 1, b.hex_prony,
+                     b.hex_energy, b.hex_dissipation, b.hex_stress, solver.node_f, hex_force,
+                     a.hex_bulk_pressure, b.hex_bulk_pressure, a.node_u_lo,
+                     node_kinematics=a.packed_kinematics() if packed else None)
+
+
+@pytest.mark.parametrize("hourglass", ["stiffness", "viscous", "enhanced"])
+def test_packed_kinematics_read_the_same_values(device, hourglass):
     """The element kernel reads u, its remainder and v either from the rows of the state's one
     (3, N) allocation (State.packed_kinematics, the step's path) or from the three arrays apart
-    (static solves): the same values, so the same forces, energies and histories bit for bit.
-    Replacing an attribute by another array ends the packing (None: read apart), so a step never
-    reads stale rows."""
-    model = V.cantilever((6, 2, 2), device, distort=0.2)[0]
-    solver = ExplicitSolver(model, SolverConfig())
+    (static solves): the same values, so the same corner forces (the gather buffer: a fixed
+    order, deterministic on every device), Prony histories, energies and dissipations, bit for
+    bit, for an elastic and a Prony group (whose rate path reads v). Rows that are not the
+    arrays passed are refused; replacing an attribute by another array ends the packing (None:
+    read apart), so a step never reads stale rows."""
+    model = _distorted_two_material_block(device)
+    solver = ExplicitSolver(model, SolverConfig(hourglass=hourglass))
     a, b = model.state(), model.state()
     rng = np.random.default_rng(4)
-    N = model.node_count
+    N, M = model.node_count, model.hex_count
     a.set_displacement(rng.normal(size=(N, 3)) * 1e-4)
     a.node_v.assign((rng.normal(size=(N, 3)) * 1e-2).astype(np.float32))
+    a.hex_prony.assign((rng.normal(size=(a.hex_prony.shape[0], 6)) * 1e3).astype(np.float32))
     kin = a.packed_kinematics()
     assert kin is not None and kin.shape == (3, N)
     out = []
-    for packed in (kin, None):
-        f = wp.zeros(N, dtype=wp.vec3, device=model.device)
-        eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), a.node_u,
-                         a.node_v, a.hex_prony, a.hex_dissipation, 1e-6, 1e-6, 0.06, 1.2, 1, b.hex_prony,
-                         b.hex_energy, b.hex_dissipation, b.hex_stress, f, None, a.hex_bulk_pressure,
-                         b.hex_bulk_pressure, a.node_u_lo, node_kinematics=packed)
-        out.append((f.numpy(), b.hex_energy.numpy().copy()))
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
-    assert np.abs(out[0][0]).max() > 0
+    for packed in (True, False):
+        hex_force = wp.zeros((8, M), dtype=wp.vec3, device=model.device)
+        _element_pass(model, solver, a, b, packed, hex_force)
+        out.append([x.numpy().copy() for x in (hex_force, b.hex_prony, b.hex_energy, b.hex_dissipation,
+                                                b.hex_bulk_pressure)])
+    for x, y in zip(*out):
+        np.testing.assert_array_equal(x, y)
+    assert np.abs(out[0][0]).max() > 0 and np.abs(out[0][1]).max() > 0
+    other = model.state()
+    with pytest.raises(ValueError, match="node_kinematics row 0"):
+        eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), other.node_u,
+                         a.node_v, a.hex_prony, a.hex_dissipation, 1e-5, 1e-5, 0.06, 1.2, 1, b.hex_prony,
+                         b.hex_energy, b.hex_dissipation, b.hex_stress, solver.node_f, None,
+                         a.hex_bulk_pressure, b.hex_bulk_pressure, a.node_u_lo, node_kinematics=kin)
     a.node_v = wp.clone(a.node_v)
     assert a.packed_kinematics() is None
     assert "_node_kinematics" not in a.arrays()
+
+
+VISCOUS_HOURGLASS_RTOL = 1e-5
+"""Float32 kernel against the float64 host sums c Σ_α γ_α (γ_α·v): ~20 roundings of terms of
+mixed sign over 8 corners (cancellation up to ~10×), so ~1e-6 expected; 1e-5 of the largest
+value leaves margin."""
+
+
+@pytest.mark.parametrize("packed", [True, False])
+def test_viscous_hourglass_force_and_dissipation(device, packed):
+    """Viscous hourglass form (Flanagan & Belytschko 1981, eq. for the hourglass viscosity): with
+    no displacement and no bulk viscosity, an elastic element's force on its nodes (the corner
+    buffer) is only f_I = −c Σ_α γ_αI q̇_α, q̇_α = Σ_J γ_αJ v_J, and its dissipation c Σ_α |q̇_α|² Δt, with
+    c = Model.class_hourglass_damping and γ from the host geometry (warptrack.mesh.hex_geometry).
+    On distorted elements, where the kernel's moments y_α are not zero; the step's packed read
+    and the read apart. Tolerance: VISCOUS_HOURGLASS_RTOL."""
+    b = ModelBuilder()
+    rng = np.random.default_rng(9)
+    m = b.add_material(Material(name="steel", density=7850.0, youngs_modulus=2.1e11, poisson=0.3))
+    from warptrack.mesh import structured_block
+
+    size = np.array([0.3, 0.2, 0.2])
+    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
+    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
+    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
+    b.add_hexes("block", nodes, hexes, m)
+    model = b.finalize(device)
+    assert np.abs(model.geometry.hourglass_x).max() > 1e-3
+    solver = ExplicitSolver(model, SolverConfig(hourglass="viscous", bulk_linear=0.0, bulk_quadratic=0.0))
+    s0, s1 = model.state(), model.state()
+    v = rng.normal(size=(model.node_count, 3)) * 1e-2
+    s0.node_v.assign(v.astype(np.float32))
+    M = model.hex_count
+    hex_force = wp.zeros((8, M), dtype=wp.vec3, device=model.device)
+    dt = 1e-5
+    eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), s0.node_u, s0.node_v,
+                     s0.hex_prony, s0.hex_dissipation, dt, dt, 0.0, 0.0, 1, s1.hex_prony, s1.hex_energy,
+                     s1.hex_dissipation, s1.hex_stress, solver.node_f, hex_force, s0.hex_bulk_pressure,
+                     s1.hex_bulk_pressure, s0.node_u_lo,
+                     node_kinematics=s0.packed_kinematics() if packed else None)
+    on_nodes = hex_force.numpy().astype(np.float64)  # (8, M): the element's force on its corners
+    c = model.class_hourglass_damping.numpy().astype(np.float64)[model.hex_class.numpy()]
+    gamma = model.geometry.gamma  # [M, 4, 8]
+    qd = np.einsum("mai,mik->mak", gamma, v.astype(np.float32).astype(np.float64)[model.mesh.hexes])  # [M, 4, 3]
+    f_host = -c[:, None, None] * np.einsum("mai,mak->mik", gamma, qd)  # [M, 8, 3]
+    np.testing.assert_allclose(on_nodes.transpose(1, 0, 2), f_host, rtol=0,
+                               atol=VISCOUS_HOURGLASS_RTOL * np.abs(f_host).max())
+    diss = s1.hex_dissipation.numpy()[:, 2]
+    np.testing.assert_allclose(diss, c * (qd ** 2).sum(axis=(1, 2)) * dt, rtol=VISCOUS_HOURGLASS_RTOL)

@@ -137,18 +137,27 @@ def _kernel_forces(model, u):
 def test_kernel_hourglass_signs_are_the_host_base_vectors():
     """The element kernel's compile-time ±1 table (kernels/hex8.py, row I = corner I) is the
     host's Flanagan–Belytschko base h_α (warptrack.mesh.HEX_HOURGLASS_BASE, [4, 8]) transposed,
-    and γ = h − y·b (the kernel's form) is the host's γ on a distorted element (exact in float64
-    up to rounding)."""
-    from warptrack.kernels.hex8 import HEX_HOURGLASS_SIGNS
+    its pair form (HOURGLASS_PAIRS) rebuilds it, and the kernel's γ = h − y·b from the moments
+    y_α = Σ_I h_αI x_I is orthogonal to every linear field on a distorted element (Σ_I γ_αI = 0
+    and Σ_I γ_αI x_I = 0: Flanagan & Belytschko 1981), the property the patch test needs;
+    exact in float64 up to rounding (HOST_RTOL of the element size)."""
+    from warptrack.kernels.hex8 import HEX_HOURGLASS_SIGNS, HOURGLASS_PAIRS
     from warptrack.mesh import HEX_HOURGLASS_BASE
 
-    np.testing.assert_array_equal(np.array(HEX_HOURGLASS_SIGNS), HEX_HOURGLASS_BASE.T)
+    h = np.array(HEX_HOURGLASS_SIGNS)
+    np.testing.assert_array_equal(h, HEX_HOURGLASS_BASE.T)
+    pairs = np.array(HOURGLASS_PAIRS, dtype=np.float64).reshape(8, 4)
+    rebuilt = np.stack([pairs[:, 0], np.where(pairs[:, 1] > 0, pairs[:, 0], -pairs[:, 0]),
+                        pairs[:, 2], np.where(pairs[:, 3] > 0, pairs[:, 2], -pairs[:, 2])], axis=1)
+    np.testing.assert_array_equal(rebuilt, h)
     rng = np.random.default_rng(2)
     nodes, hexes = _box((0.3, 0.2, 0.1))
-    geo = hex_geometry(nodes + rng.uniform(-0.02, 0.02, nodes.shape), hexes)
-    gamma = HEX_HOURGLASS_BASE[None] - np.einsum("mai,mki->mak", geo.hourglass_x, geo.b)
-    np.testing.assert_allclose(gamma, geo.gamma, rtol=0, atol=HOST_RTOL)
-    assert np.abs(geo.hourglass_x).max() > 1e-3
+    x = nodes + rng.uniform(-0.02, 0.02, nodes.shape)
+    geo = hex_geometry(x, hexes)
+    assert np.abs(geo.hourglass_x).max() > 1e-3  # distorted: the moments are not zero
+    gamma = HEX_HOURGLASS_BASE[None] - np.einsum("mai,mki->mak", geo.hourglass_x, geo.b)  # [M, 4, 8]
+    np.testing.assert_allclose(gamma.sum(axis=2), 0.0, atol=HOST_RTOL)
+    np.testing.assert_allclose(np.einsum("mak,mki->mai", gamma, x[hexes]), 0.0, atol=HOST_RTOL * 0.3)
 
 
 def test_patch_test_and_rigid_body(device):

@@ -127,7 +127,9 @@ class State:
             remainder of the integrator (below one float32 ulp of ``node_u``; the element kernel
             adds it to its corner differences). :meth:`set_displacement` writes both from a
             float64 field.
-        node_v: velocity v_{n−1/2} [m/s] (N, vec3).
+        node_v: velocity v_{n−1/2} [m/s] (N, vec3). ``node_u``, ``node_u_lo`` and ``node_v`` are
+            the rows of one (3, N) allocation (:meth:`packed_kinematics`); replacing one of them
+            by another array is allowed, the element kernel then reads the three apart.
         time: simulated time [s] (1, float64), kept on the device.
         hex_prony: Prony history stresses h_i [Pa] (model.prony_history_count, vec6).
         hex_energy: (stored strain energy, stored hourglass energy) [J] per element (M, vec2), or empty.
@@ -159,8 +161,11 @@ class State:
         # u, its remainder and v are the rows of one (3, N) allocation: the element kernel reads
         # all three with one address computation per corner (kernels/hex8.py, PACKED; each row
         # is an ordinary contiguous array)
-        self._node_kinematics = wp.zeros((3, N), dtype=wp.vec3, device=d)
-        self.node_u, self.node_u_lo, self.node_v = (self._node_kinematics[k] for k in range(3))
+        self._node_kinematics = wp.zeros((3, max(N, 1)), dtype=wp.vec3, device=d)
+        if N > 0:
+            self.node_u, self.node_u_lo, self.node_v = (self._node_kinematics[k] for k in range(3))
+        else:  # a model without nodes (a row of a (3, 0) array cannot be taken): apart, unpacked
+            self.node_u, self.node_u_lo, self.node_v = (wp.zeros(0, dtype=wp.vec3, device=d) for _ in range(3))
         self.time = wp.zeros(1, dtype=wp.float64, device=d)
         self.hex_prony = wp.zeros(model.prony_history_count, dtype=vec6, device=d)
         self.hex_energy = wp.zeros(M * e, dtype=wp.vec2, device=d)

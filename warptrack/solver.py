@@ -179,11 +179,18 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     energy = energy_out.shape[0] > 0
     gather, remainder = hex_force.shape[0] > 0, node_u_lo.shape[0] > 0
     packed = node_kinematics is not None
-    if not packed:
+    if packed:  # the kernel reads the rows in place of the arrays: they must be the same memory
+        rows = (node_u, node_u_lo, node_v) if remainder else (node_u, None, node_v)
+        for k, row in enumerate(rows):
+            if row is not None and row.ptr != node_kinematics.ptr + k * node_kinematics.strides[0]:
+                raise ValueError(f"node_kinematics row {k} is not the array passed for it "
+                                 "(pass node_kinematics=None to read the arrays apart)")
+    else:
         node_kinematics = _empty(model, (0, 0), wp.vec3)
     for g, (prony, ids, first) in enumerate(model.hex_groups if groups is None else groups):  # elastic, Prony: one kernel each
         wp.launch(
-            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, gather, remainder, packed),
+            k_hex8.hex8_force_kernel(prony, int(hourglass_mode), energy, first >= 0, gather=gather,
+                                     remainder=remainder, packed=packed),
             dim=ids.shape[0],
             inputs=[
                 ids if first < 0 else _empty(model, 0, wp.int32), int(max(first, 0)), model.hex_nodes, model.hex_class, model.hex_prony_offset, model.class_b, model.class_hourglass_x,
