@@ -458,26 +458,6 @@ def test_cpu_threads_is_one_on_cuda_and_with_atomics():
         assert ExplicitSolver(b.finalize("cuda:0"), SolverConfig(cpu_threads=4)).cpu_threads_used == 1
 
 
-def _distorted_two_material_block(device, seed=6):
-    """A 3 × 2 × 2 block with moved interior nodes: a Prony lower layer, an elastic upper one."""
-    from warptrack.mesh import structured_block
-
-    rng = np.random.default_rng(seed)
-    size = np.array([0.3, 0.2, 0.2])
-    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
-    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
-    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
-    lower = nodes[hexes][:, :, 2].mean(axis=1) < 0.1
-    b = ModelBuilder()
-    mats = [b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
-                                    prony_g=(0.2, 0.3), prony_tau=(0.01, 1.0))),
-            b.add_material(Material(name="elastic", density=2400.0, youngs_modulus=3e9, poisson=0.2))]
-    for name, part, mat in (("lower", lower, mats[0]), ("upper", ~lower, mats[1])):
-        used, local = np.unique(hexes[part], return_inverse=True)
-        b.add_hexes(name, nodes[used], local.reshape(-1, 8), mat)
-    return b.finalize(device)
-
-
 def _element_pass(model, solver, a, b, packed, hex_force):
     """One element pass of the step's kind (dynamic, energy on) from state ``a`` into ``b``."""
     eval_hex8_forces(model, solver.hourglass_mode, solver.hourglass_coefficients(True), a.node_u,
@@ -496,7 +476,10 @@ def test_packed_kinematics_read_the_same_values(device, hourglass):
     bit, for an elastic and a Prony group (whose rate path reads v). Rows that are not the
     arrays passed are refused; replacing an attribute by another array ends the packing (None:
     read apart), so a step never reads stale rows."""
-    model = _distorted_two_material_block(device)
+    model = V.distorted_layers(device, [
+        Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45, prony_g=(0.2, 0.3),
+                 prony_tau=(0.01, 1.0)),
+        Material(name="elastic", density=2400.0, youngs_modulus=3e9, poisson=0.2)], seed=6)
     solver = ExplicitSolver(model, SolverConfig(hourglass=hourglass))
     a, b = model.state(), model.state()
     rng = np.random.default_rng(4)
@@ -540,17 +523,9 @@ def test_viscous_hourglass_force_and_dissipation(device, packed):
     c = Model.class_hourglass_damping and γ from the host geometry (warptrack.mesh.hex_geometry).
     On distorted elements, where the kernel's moments y_α are not zero; the step's packed read
     and the read apart. Tolerance: VISCOUS_HOURGLASS_RTOL."""
-    b = ModelBuilder()
     rng = np.random.default_rng(9)
-    m = b.add_material(Material(name="steel", density=7850.0, youngs_modulus=2.1e11, poisson=0.3))
-    from warptrack.mesh import structured_block
-
-    size = np.array([0.3, 0.2, 0.2])
-    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
-    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
-    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
-    b.add_hexes("block", nodes, hexes, m)
-    model = b.finalize(device)
+    model = V.distorted_layers(device, [Material(name="steel", density=7850.0, youngs_modulus=2.1e11,
+                                                 poisson=0.3)], seed=9)
     assert np.abs(model.geometry.hourglass_x).max() > 1e-3
     solver = ExplicitSolver(model, SolverConfig(hourglass="viscous", bulk_linear=0.0, bulk_quadratic=0.0))
     s0, s1 = model.state(), model.state()

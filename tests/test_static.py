@@ -18,7 +18,6 @@ from warptrack import static as S
 from warptrack import verification as V
 from warptrack.builder import ModelBuilder
 from warptrack.materials import Material
-from warptrack.mesh import structured_block
 from warptrack.model import Control
 from warptrack.solver import ExplicitSolver, SolverConfig, cg_graph_option, eval_hex8_forces
 
@@ -78,20 +77,11 @@ def test_assembled_stiffness_is_the_kernel_operator_on_distorted_elements(device
     gradient and the same moments).
     Tolerance as above (float32 kernel against float64 assembly)."""
     rng = np.random.default_rng(8)
-    size = np.array([0.3, 0.2, 0.2])
-    nodes, hexes = structured_block((0, 0, 0), tuple(size), (3, 2, 2))
-    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
-    nodes[inner] += rng.uniform(-0.02, 0.02, (int(inner.sum()), 3))
-    lower = nodes[hexes][:, :, 2].mean(axis=1) < 0.1
-    b = ModelBuilder()
-    mats = [b.add_material(Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45,
-                                    prony_g=(0.2, 0.3), prony_tau=(0.01, 1.0))),
-            b.add_material(Material(name="dev", density=1800.0, youngs_modulus=3e7, poisson=0.3,
-                                    prony_g=(0.4,), prony_tau=(0.1,), relax="deviatoric"))]
-    for name, part, mat in (("lower", lower, mats[0]), ("upper", ~lower, mats[1])):
-        used, local = np.unique(hexes[part], return_inverse=True)
-        b.add_hexes(name, nodes[used], local.reshape(-1, 8), mat)
-    model = b.finalize(device)
+    model = V.distorted_layers(device, [
+        Material(name="visco", density=1800.0, youngs_modulus=2e7, poisson=0.45, prony_g=(0.2, 0.3),
+                 prony_tau=(0.01, 1.0)),
+        Material(name="dev", density=1800.0, youngs_modulus=3e7, poisson=0.3, prony_g=(0.4,),
+                 prony_tau=(0.1,), relax="deviatoric")], seed=8)
     assert np.abs(model.geometry.hourglass_x).max() > 1e-3  # distorted: the moments are not zero
     solver = ExplicitSolver(model, SolverConfig(hourglass=hourglass))
     u = rng.normal(size=(model.node_count, 3)) * 1e-5

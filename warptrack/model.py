@@ -118,6 +118,12 @@ class Model:
         return sum(a.capacity for a in vars(self).values() if isinstance(a, wp.array))
 
 
+def is_row(packed: wp.array, k: int, a: wp.array) -> bool:
+    """Whether ``a`` is row ``k`` of the 2-D array ``packed``: the same memory, shape and
+    contiguity (State.packed_kinematics; eval_hex8_forces refuses rows that are not)."""
+    return a.ptr == packed.ptr + k * packed.strides[0] and a.shape == packed.shape[1:] and a.is_contiguous
+
+
 class State:
     """Everything that changes from step to step (displacements, velocities, histories, energies).
 
@@ -204,11 +210,7 @@ class State:
         three arrays apart."""
         k = self._node_kinematics
         rows = (self.node_u, self.node_u_lo, self.node_v)
-        stride = k.strides[0]
-        if all(r.ptr == k.ptr + i * stride and r.shape == k.shape[1:] and r.is_contiguous
-               for i, r in enumerate(rows)):
-            return k
-        return None
+        return k if all(is_row(k, i, r) for i, r in enumerate(rows)) else None
 
     def arrays(self) -> dict[str, wp.array]:
         """All device arrays of the state, by name (extensions' arrays included; not the packed

@@ -24,7 +24,7 @@ from .kernels import hex8 as k_hex8
 from .kernels import integrate as k_integrate
 from .kernels import linalg as k_linalg
 from .kernels import springs as k_springs
-from .model import Control, Model, State
+from .model import Control, Model, State, is_row
 from .springs import spring_count, spring_matrix
 
 HOURGLASS_MODES = {
@@ -180,9 +180,8 @@ def eval_hex8_forces(model: Model, hourglass_mode: int, hourglass_coeff: wp.arra
     gather, remainder = hex_force.shape[0] > 0, node_u_lo.shape[0] > 0
     packed = node_kinematics is not None
     if packed:  # the kernel reads the rows in place of the arrays: they must be the same memory
-        rows = (node_u, node_u_lo, node_v) if remainder else (node_u, None, node_v)
-        for k, row in enumerate(rows):
-            if row is not None and row.ptr != node_kinematics.ptr + k * node_kinematics.strides[0]:
+        for k, row in enumerate((node_u, node_u_lo if remainder else None, node_v)):
+            if row is not None and not is_row(node_kinematics, k, row):
                 raise ValueError(f"node_kinematics row {k} is not the array passed for it "
                                  "(pass node_kinematics=None to read the arrays apart)")
     else:

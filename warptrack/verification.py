@@ -122,6 +122,31 @@ def cantilever(divisions, device, hourglass="stiffness", distort=0.0, seed=0, ma
     return model, ExplicitSolver(model, SolverConfig(hourglass=hourglass)), tip
 
 
+def distorted_layers(device, materials, seed=0, size=(0.3, 0.2, 0.2), divisions=(3, 2, 2),
+                     amplitude=0.02):
+    """A box of hexahedra [m] whose interior nodes are moved by up to ± ``amplitude`` [m] per axis
+    (seeded uniform; the outer faces stay plane), so that no element is a parallelepiped and the
+    hourglass moments y_α = Σ h_αI x_I are not zero. One material: one part; two: a lower layer
+    (element centres below half the height) of ``materials[0]`` and an upper one of
+    ``materials[1]``. Returns the finalized model."""
+    from .mesh import structured_block
+
+    size = np.asarray(size, dtype=np.float64)
+    nodes, hexes = structured_block((0.0, 0.0, 0.0), tuple(size), divisions)
+    inner = np.all((nodes > 1e-9) & (nodes < size - 1e-9), axis=1)
+    nodes[inner] += np.random.default_rng(seed).uniform(-amplitude, amplitude, (int(inner.sum()), 3))
+    b = ModelBuilder()
+    ids = [b.add_material(m) for m in materials]
+    if len(ids) == 1:
+        b.add_hexes("block", nodes, hexes, ids[0])
+    else:
+        lower = nodes[hexes][:, :, 2].mean(axis=1) < 0.5 * size[2]
+        for name, part, mat in (("lower", lower, ids[0]), ("upper", ~lower, ids[1])):
+            used, local = np.unique(hexes[part], return_inverse=True)
+            b.add_hexes(name, nodes[used], local.reshape(-1, 8), mat)
+    return b.finalize(device)
+
+
 def static_tip_deflection(model, solver, tip, tol=1e-7):
     s0, s1 = model.state(track_energy=False), model.state(track_energy=False)
     info = solver.solve_static(s0, s1, Control(), tol=tol)
