@@ -67,7 +67,7 @@ def result_record(s: dict) -> dict:
             "fastener_force_kN",
             "ca_mortar_displacement_mm", "ca_mortar_compression_mm", "ca_mortar_acceleration_g",
             "base_displacement_mm", "wheel_rail_force_kN", "car_body_acceleration_m_s2", "energy",
-            "preload_solves", "preload_kept", "dynamic_run_s_all_parts", "cpu_threads_used"]
+            "preload_solves", "preload_kept", "dynamic_run_s_all_parts", "cpu_threads_used", "programmatic_edges"]
     rec = {k: s.get(k) for k in keys}
     rec["element_updates_per_s"] = s["elements"] / (s["ms_per_step"] * 1e-3) if s.get("ms_per_step") else None
     return rec

@@ -116,6 +116,8 @@ def main(argv=None):
                    help="SolverConfig.force_assembly, one row each")
     p.add_argument("--cpu-threads", type=int, nargs="+", default=[1],
                    help="SolverConfig.cpu_threads (CPU device), one row each")
+    p.add_argument("--programmatic", nargs="+", default=["on"], choices=["on", "off"],
+                   help="SolverConfig.programmatic_launch (CUDA graphs on sm_90+), one row each")
     p.add_argument("--steps", type=int, default=0, help="steps per size (0: automatic)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -125,14 +127,15 @@ def main(argv=None):
     env = environment(device)
     bw = copy_bandwidth(device) if device.is_cuda else None
     rows = []
-    for material, size, block_dim, assembly, threads in [
-            (m, s, b, a, t) for m in args.materials for s in args.sizes for b in args.block_dims
-            for a in args.assembly for t in args.cpu_threads]:
+    for material, size, block_dim, assembly, threads, pdl in [
+            (m, s, b, a, t, g) for m in args.materials for s in args.sizes for b in args.block_dims
+            for a in args.assembly for t in args.cpu_threads for g in args.programmatic]:
         t0 = time.perf_counter()
         model = build(size, material, device)
         t_build = time.perf_counter() - t0
         solver = ExplicitSolver(model, SolverConfig(hourglass=args.hourglass, element_block_dim=block_dim,
-                                                   force_assembly=assembly, cpu_threads=threads))
+                                                   force_assembly=assembly, cpu_threads=threads,
+                                                   programmatic_launch=pdl == "on"))
         a, b = model.state(track_energy=False), model.state(track_energy=False)
         a.node_v.fill_(wp.vec3(0.0, 0.0, 1e-3))
         dt = solver.stable_dt()
@@ -147,13 +150,13 @@ def main(argv=None):
             solver.step(b, a, control, dt)
 
         steps = args.steps or (200 if device.is_cuda else max(4, int(2e7 / model.hex_count)))
-        timing = time_steps(pair, device, steps)
+        timing = time_steps(pair, device, steps, prepare=solver.prepare_graph)
 
         def element_pair():
             solver.eval_internal_forces(a, b, dt, solver.node_f, solver.hex_force)
             solver.eval_internal_forces(b, a, dt, solver.node_f, solver.hex_force)
 
-        kernel = time_steps(element_pair, device, steps)
+        kernel = time_steps(element_pair, device, steps, prepare=solver.prepare_graph)
 
         def floor_pair():  # as many launches as a step has, each a single thread: the launch floor
             for _ in range(launches_per_step):
@@ -161,11 +164,12 @@ def main(argv=None):
                 advance_time(model, b, dt, a)
 
         launches_per_step = 1 + len(model.hex_groups)  # the element groups and the integrator
-        floor = time_steps(floor_pair, device, steps)
+        floor = time_steps(floor_pair, device, steps, prepare=solver.prepare_graph)
         ups = model.hex_count / (timing["ms_per_step"] * 1e-3)
         row = {
             "material": material, "hourglass": args.hourglass, "element_block_dim": block_dim,
             "force_assembly": assembly, "cpu_threads": solver.cpu_threads_used,
+            "programmatic_launch": solver.programmatic_launch_used,
             "elements": model.hex_count,
             "nodes": model.node_count, "dt_s": dt, "build_s": t_build, "compile_and_first_step_s": t_compile,
             **timing, "element_updates_per_s": ups,
@@ -176,6 +180,8 @@ def main(argv=None):
         row["element_kernel_ms"] = kernel["ms_per_step"]
         row["launch_floor_ms"] = floor["ms_per_step"]  # a step's launch count of one-thread kernels
         row["launches_per_step"] = launches_per_step
+        row["programmatic_edges"] = {"step": timing["programmatic"], "element_kernel": kernel["programmatic"],
+                                     "launch_floor": floor["programmatic"]}
         row["element_kernel_updates_per_s"] = model.hex_count / (kernel["ms_per_step"] * 1e-3)
         row["element_bytes"] = nbytes
         row["step_bytes"] = sbytes
@@ -186,7 +192,7 @@ def main(argv=None):
             row["element_bandwidth_fraction"] = row["element_bandwidth_B_per_s"] / bw
             row["step_bandwidth_fraction"] = row["step_bandwidth_B_per_s"] / bw
         rows.append(row)
-        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads}  step {1e3 * timing['ms_per_step']:.1f} us  "
+        print(f"{material:8} {model.hex_count:>9} elements  block {block_dim:4d} {assembly:6} threads {threads} pdl {pdl:3}  step {1e3 * timing['ms_per_step']:.1f} us  "
               f"{ups:.3g} el-updates/s | element kernel {1e3 * kernel['ms_per_step']:.1f} us "
               f"{row['element_kernel_updates_per_s']:.3g}/s | floor {1e3 * floor['ms_per_step']:.1f} us", flush=True)
     out = args.out or f"benchmarks/results/step_{str(device).replace(':', '')}.json"

@@ -39,9 +39,11 @@ def environment(device) -> dict:
     }
 
 
-def time_steps(step_pair, device, steps: int, use_graph: bool = True) -> dict:
+def time_steps(step_pair, device, steps: int, use_graph: bool = True, prepare=None) -> dict:
     """Time ``steps`` steps; ``step_pair()`` advances two steps (a→b, b→a). On CUDA the loop
-    is captured once as a graph of `chunk` step pairs and launched repeatedly."""
+    is captured once as a graph of `chunk` step pairs and launched repeatedly; ``prepare(graph)``
+    (e.g. ``ExplicitSolver.prepare_graph``) edits the captured graph before its first launch and
+    returns counts, reported as ``programmatic``."""
     d = wp.get_device(device)
     pairs = max(1, steps // 2)
     if d.is_cuda and use_graph:
@@ -49,6 +51,7 @@ def time_steps(step_pair, device, steps: int, use_graph: bool = True) -> dict:
         with wp.ScopedCapture(device=d) as cap:
             for _ in range(chunk):
                 step_pair()
+        edited = prepare(cap.graph) if prepare is not None else {}
         wp.capture_launch(cap.graph)  # warm-up
         wp.synchronize_device(d)
         launches = max(1, pairs // chunk)
@@ -59,6 +62,7 @@ def time_steps(step_pair, device, steps: int, use_graph: bool = True) -> dict:
         elapsed = time.perf_counter() - t0
         n = 2 * chunk * launches
     else:
+        edited = {}
         step_pair()
         wp.synchronize_device(d)
         t0 = time.perf_counter()
@@ -67,7 +71,8 @@ def time_steps(step_pair, device, steps: int, use_graph: bool = True) -> dict:
         wp.synchronize_device(d)
         elapsed = time.perf_counter() - t0
         n = 2 * pairs
-    return {"steps": n, "wall_s": elapsed, "ms_per_step": 1e3 * elapsed / n, "graph": bool(d.is_cuda and use_graph)}
+    return {"steps": n, "wall_s": elapsed, "ms_per_step": 1e3 * elapsed / n, "graph": bool(d.is_cuda and use_graph),
+            "programmatic": edited}
 
 
 def write_json(path, payload) -> None:

@@ -12,6 +12,8 @@ viscous-spring boundary; u_ref [m] is the state the springs hold (the preloaded 
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -41,6 +43,7 @@ def eval_absorbing_force(
     (stored spring energy at u_n, accumulated dashpot dissipation) [J]. The dashpot force of
     each corner (``face_damper``, 4 per face) works on v_n = (v_{n−1/2} + v_{n+1/2})/2: half of
     its work is booked in its step, half in the next."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = wp.tid()
     n = face_normal[k]
     quarter = 0.25 * face_area[k]

@@ -9,6 +9,8 @@ and pulls node a by +F, node b by −F [N]. ``connector_node_b`` = −1 ties nod
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -50,6 +52,7 @@ def eval_connector_force(
     The dashpot force of step n, c·Δv_{n−1/2}, works on Δv_n = (Δv_{n−1/2} + Δv_{n+1/2})/2 (as
     the integrator counts work): half is booked now, half at the next step from the relative
     velocity kept in ``connector_dv``."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = wp.tid()
     a = connector_node_a[k]
     b = connector_node_b[k]

@@ -4,6 +4,8 @@ accounting and the moving constant load. The wheel–rail contact itself (point 
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 from .vehicle import find_segment, rail_field, rail_weights, sample_uniform_table
 
 wp.set_module_options({"enable_backward": False})
@@ -59,6 +61,7 @@ def vehicle_energy_terms(
     contact share a warp and run the same search code side by side (at x_c ± VΔt/2 or x_c; they
     may differ only in loop trip counts), branching only for the field they read, so the warp
     runs one search chain, not four one after another (§33)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     t = wp.tid()
     n = vehicle_q_in.shape[0]
     if t < ENERGY_SAMPLE_OFFSET:
@@ -123,6 +126,7 @@ def accumulate_vehicle_energy(
     [s(x_c + VΔt/2) − s(x_c − VΔt/2)] at u_n (the point moving along the surface) + the weighted
     rail-top velocity v_n Δt (the surface moving). The terms are summed in a fixed order.
     Copies the contact forces of this step into the output state."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     kinetic = wp.float64(0.0)
     strain = wp.float64(0.0)
     damp = wp.float64(0.0)
@@ -181,6 +185,7 @@ def apply_moving_load(
 ):
     """The load share ``line_force[l]`` [N] of line l at the moving position, split on the two
     bracketing nodes with linear weights (nothing beyond the line's ends). One thread per line."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     l = wp.tid()
     x = moving_load_position(x0, speed, ramp, time[0])
     lo = line_start[l]

@@ -22,6 +22,8 @@ Finite Elements*, §8.4; Belytschko & Bindeman, CMAME 105 (1993) 225–260; Puso
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 from .hourglass import enhanced_mean_diagonal, enhanced_resultants
 
 wp.set_module_options({"enable_backward": False})
@@ -214,6 +216,7 @@ def _make_hex8_force_kernel(PRONY: bool, HOURGLASS: int, ENERGY: bool, CONSECUTI
         half in this step and half in the next, on v_n; not kept if the array is empty);
         ``hex_dissipation_out`` += (bulk viscosity, Prony, viscous hourglass) dissipation [J].
         """
+        inputs_ready()  # programmatic launch: nothing is read before this
         e = int(0)
         if wp.static(CONSECUTIVE):  # the ids are hex_first, hex_first + 1, …: no list to read
             e = hex_first + wp.tid()

@@ -21,6 +21,8 @@ float32 displacement alone.
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -116,6 +118,7 @@ def _make_integrate_nodes(K: int):
         ``node_free`` and ``node_hex_slot[node_hex_start[i]:node_hex_start[i + 1]]``; each leaves
         the other's arrays unread. Node 0's thread advances time. A launch takes the nodes
         ``node_start`` … ``node_start`` + dim − 1."""
+        inputs_ready()  # programmatic launch: nothing is read before this
         i = node_start + wp.tid()
         if i == 0:
             time_out[0] = time_in[0] + wp.float64(dt)
@@ -172,6 +175,7 @@ def _make_integrate_nodes(K: int):
 @wp.kernel
 def advance_time(time_in: wp.array(dtype=wp.float64), dt: float, time_out: wp.array(dtype=wp.float64)):
     """Simulated time [s] kept on the device so a captured step loop needs no host input."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     time_out[0] = time_in[0] + wp.float64(dt)
 
 
@@ -192,6 +196,7 @@ def apply_nodal_loads(
 ):
     """Add load k's force [N] × its piecewise-linear amplitude at the current time to its node.
     Before the first and after the last point the amplitude holds its end value."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = wp.tid()
     amp = float(1.0)
     a = load_amplitude[k]
@@ -215,5 +220,6 @@ def apply_nodal_loads(
 @wp.kernel
 def mask_vectors(node_free: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
     """Zero the fixed components of a nodal vector field (static solves)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     i = wp.tid()
     x[i] = wp.cw_mul(x[i], node_free[i])

@@ -6,6 +6,8 @@ records replays correctly; rows past the buffer's end are dropped (the host size
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 from .hex8 import vec6
 
 wp.set_module_options({"enable_backward": False})
@@ -43,6 +45,7 @@ def record_probes(
     Stress probe k is the weighted sum Σ w σ_e[component k] over its elements
     ``probe_hex[probe_hex_start[k]:probe_hex_start[k + 1]]`` (one element of weight 1: that
     element's value; several: e.g. a recovered point value), summed in float64 in that order."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     c = wp.tid()
     row = record_count[0]
     if row >= history.shape[0]:
@@ -77,12 +80,14 @@ def record_probes(
 
 @wp.kernel
 def advance_counter(record_count: wp.array(dtype=wp.int32)):
+    inputs_ready()  # programmatic launch: nothing is read before this
     record_count[0] = record_count[0] + 1
 
 
 @wp.kernel
 def check_finite(node_u: wp.array(dtype=wp.vec3), bad_node: wp.array(dtype=wp.int32)):
     """Store the index of a node with a non-finite displacement (any one) in ``bad_node[0]``."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     i = wp.tid()
     u = node_u[i]
     if not (wp.isfinite(u[0]) and wp.isfinite(u[1]) and wp.isfinite(u[2])):
@@ -99,6 +104,7 @@ def record_values(
     history: wp.array2d(dtype=wp.float64),
 ):
     """Copy ``values`` into the current row of ``history`` from ``column`` on (one thread each)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = wp.tid()
     row = record_count[0]
     if row < history.shape[0]:
@@ -118,6 +124,7 @@ def update_envelope(
 ):
     """Running maximum of the compressive change −(σ_zz − σ_zz,ref) per element [Pa]; the first
     record sets the reference (the preloaded state)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = wp.tid()
     s = hex_stress[envelope_hex[k]][2]
     if record_count[0] == 0:

@@ -9,6 +9,8 @@ not written, but the counter still counts them, so the host can report dropped s
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 from .hex8 import vec6
 
 wp.set_module_options({"enable_backward": False})
@@ -23,6 +25,7 @@ def store_vec3_snapshot(
     buffer_out: wp.array2d(dtype=wp.vec3),
 ):
     """buffer_out[slot, i] = value_in[i] (one thread per entity)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     i = wp.tid()
     k = slot_in[0]
     if k < buffer_out.shape[0]:
@@ -38,6 +41,7 @@ def store_vec6_snapshot(
     buffer_out: wp.array2d(dtype=vec6),
 ):
     """buffer_out[slot, i] = value_in[i] (one thread per entity)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     i = wp.tid()
     k = slot_in[0]
     if k < buffer_out.shape[0]:
@@ -53,6 +57,7 @@ def advance_snapshot_slot(
     time_out: wp.array(dtype=wp.float64),
 ):
     """time_out[slot] = time_in[0] (if the slot exists), then slot += 1 (one thread)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     k = slot_inout[0]
     if k < time_out.shape[0]:
         time_out[k] = time_in[0]

@@ -38,6 +38,8 @@ plan (``spring_ids`` / ``touched_ids``, warptrack/solver.py ``SpringPlan``).
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 #: Lanes per block of the tiled kernels: a warp. A fastener's spring has 30 (full width) to 60
 #: entries, a touched node 6 or 12 (paper preset), so one warp loads them in one or two rounds. It
 #: is also the module's compiled block size (the tiles' shape), so that a launch does not compile
@@ -139,6 +141,7 @@ def eval_spring_force(
     """Force F_s [N or N·m] of spring ``spring_ids[b]`` into ``spring_force_out`` and its energy
     (:func:`spring_write`). ``node_u_lo``: the displacement's float32 remainder, or empty.
     Tiled: one block per spring, its lanes share the entries, lane 0 writes."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     b, lane = wp.tid()
     s = spring_ids[b]
     dr = spring_rows(s, lane, wp.block_dim(), spring_start, spring_node, spring_coeff, spring_coeff_sum, node_u,
@@ -178,6 +181,7 @@ def eval_short_spring_force(
     """As :func:`eval_spring_force`, one thread per spring (for springs of few entries, the
     base–subgrade ties: a block of 32 lanes would leave most idle). It sums the entries in the
     order one lane of the tiled kernel does, so on the CPU the two give the same bits."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     s = spring_ids[wp.tid()]
     dr = spring_rows(s, 0, 1, spring_start, spring_node, spring_coeff, spring_coeff_sum, node_u, node_u_lo, node_v)
     spring_write(s, dr[0] + dr[2], dr[1], spring_stiffness, spring_damping,
@@ -223,6 +227,7 @@ def scatter_spring_force(
     Each block owns one node, its lanes take the node's entries and their sum has a fixed order;
     lane 0 adds it with an atomic (the only add to that node in this launch, so the same number
     as a plain add; the atomic lets the absorbing faces add to the buffer from another stream)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     b, lane = wp.tid()
     t = touched_ids[b]
     f = touched_force(t, lane, wp.block_dim(), spring_touched_start, spring_touched_entry, spring_entry_row,
@@ -248,6 +253,7 @@ def scatter_short_spring_force(
     node_f: wp.array(dtype=wp.vec3),
 ):
     """As :func:`scatter_spring_force`, one thread per touched node (nodes of few entries)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     t = touched_ids[wp.tid()]
     f = touched_force(t, 0, 1, spring_touched_start, spring_touched_entry, spring_entry_row, spring_coeff,
                       spring_force)

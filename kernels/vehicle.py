@@ -28,6 +28,8 @@ Time integration (central difference, velocities at half steps, damping on the l
 
 import warp as wp
 
+from .launch_order import inputs_ready
+
 wp.set_module_options({"enable_backward": False})
 
 VEHICLE_DOF_COUNT = wp.constant(10)
@@ -252,6 +254,7 @@ def eval_wheel_contact(
     Writes ``wheel_force[c]`` [N] (≥ 0) and ``wheel_delta[c]`` [m] (< 0 when separated); adds the
     rail load [N] (−q in z plus μ·q·``tangent_dir``) to ``node_f``.
     """
+    inputs_ready()  # programmatic launch: nothing is read before this
     c = wp.tid()
     rail = wheel_rail[c]
     xw = vehicle_x[0] - wheel_offset[c]
@@ -298,6 +301,7 @@ def advance_vehicle(
     """Central-difference step of vehicle DOF i = tid (launch with dim 10, one thread per DOF;
     a single thread would run the 10 × 10 products one after another). The outputs must not
     alias the inputs (another thread reads q and v while this one writes its own)."""
+    inputs_ready()  # programmatic launch: nothing is read before this
     i = wp.tid()
     fi = vehicle_gravity_force[i]
     for j in range(VEHICLE_DOF_COUNT):

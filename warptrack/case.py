@@ -71,6 +71,9 @@ class Case:
         element_block_dim: CUDA threads per block of the element-force kernels, a multiple of 32
             in [32, 1024] (default ``solver.ELEMENT_BLOCK_DIM``, 128; the same numbers whatever
             the size: a speed setting); ``SolverConfig.element_block_dim``.
+        programmatic_launch: on an sm_90+ GPU with ``cuda_graph``, let each kernel of the captured
+            steps start while the one before it finishes (default true; the same numbers: only the
+            launches overlap); ``SolverConfig.programmatic_launch``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG, AMG-preconditioned from
@@ -117,6 +120,7 @@ class Case:
     short_spring_entries: int = 8
     cpu_threads: int = 1
     element_block_dim: int = 128  # solver.ELEMENT_BLOCK_DIM (tests/test_core.py checks they agree)
+    programmatic_launch: bool = True
     preload_method: str = "auto"
     device: str = "cpu"
     record_every: int = 10
@@ -227,7 +231,7 @@ class Case:
 RESULT_NEUTRAL_KEYS = frozenset({
     "run.device", "run.checkpoint_every_s", "run.cuda_graph", "run.snapshot_every", "run.usd", "run.usd_scale",
     "solver.force_assembly", "solver.streams", "solver.short_spring_entries", "solver.cpu_threads",
-    "solver.element_block_dim",
+    "solver.element_block_dim", "solver.programmatic_launch",
 })
 
 
@@ -326,6 +330,7 @@ _KEYS = [
     ("solver", "short_spring_entries", "short_spring_entries", _ident, _int),
     ("solver", "cpu_threads", "cpu_threads", _ident, _int),
     ("solver", "element_block_dim", "element_block_dim", _ident, _int),
+    ("solver", "programmatic_launch", "programmatic_launch", _ident, _bool),
 ]
 
 

@@ -335,6 +335,8 @@ class ChunkRunner:
         self.device = solver.model.device
         self.graph = bool(graph) and self.device.is_cuda
         self._graphs = {}
+        self.programmatic = {}  # the last capture's edge counts (ExplicitSolver.prepare_graph)
+        self._programmatic_ok = True  # False after an edited graph failed to instantiate
 
     def _launch(self, a, b, k):
         for i in range(k):  # the extensions' energy account beside the next step's elements, but the last
@@ -358,7 +360,20 @@ class ChunkRunner:
                 warnings.warn(f"CUDA graph capture failed ({exc}); launching kernels one by one", stacklevel=2)
                 self.graph = False
                 return self._launch(a, b, k)
+            self.programmatic = self.solver.prepare_graph(cap.graph) if self._programmatic_ok else {}
             entry = self._graphs[key] = (cap.graph, after)
+            if self.programmatic.get("programmatic"):
+                try:
+                    wp.capture_launch(cap.graph)  # instantiates the edited graph
+                except RuntimeError as exc:  # pragma: no cover (CUDA only)
+                    import warnings
+
+                    warnings.warn(f"the CUDA graph with programmatic edges did not instantiate ({exc}); "
+                                  "capturing it again without them", stacklevel=2)
+                    self._programmatic_ok, self.programmatic = False, {}
+                    del self._graphs[key]
+                    return self(a, b, k)
+                return after
         graph, after = entry
         wp.capture_launch(graph)
         return after
@@ -450,7 +465,7 @@ def run_loop(solver, control, state_a, state_b, dt: float, steps: int, recorder:
         else:  # stopped inside a chunk: the buffers hold a mix of steps, keep the last checkpoint
             error += f" inside a chunk after step {n}: not checkpointed (the last periodic checkpoint stays)"
     return {"status": status, "error": error, "steps_done": n, "wall_s": time.perf_counter() - t_wall0,
-            "state": a}
+            "state": a, "programmatic_edges": chunk_runner.programmatic}
 
 
 def write_energy_history(out: Path, samples: list[dict]) -> None:
@@ -775,6 +790,8 @@ def run_case(case: Case, out_dir, *, overwrite: bool = False, resume: bool = Fal
         "simulated_s": loop["steps_done"] * sc.dt, "device": str(model.device),
         "streams_used": sc.solver.streams_used,
         "cpu_threads_used": sc.solver.cpu_threads_used,
+        # the captured chunk's edges made programmatic (SolverConfig.programmatic_launch; {}: none)
+        "programmatic_edges": loop.get("programmatic_edges", {}),
         "wall_time_s": time.perf_counter() - t_start, "build_s": sc.build_s, "preload_s": t_preload,
         "preload_kept": kept is not None,
         "compile_s": t_compile, "dynamic_run_s": loop["wall_s"],

@@ -166,7 +166,8 @@ def build_scenario(case: Case) -> Scenario:
                                                  force_assembly=case.force_assembly, streams=case.streams,
                                                  short_spring_entries=case.short_spring_entries,
                                                  cpu_threads=case.cpu_threads,
-                                                 element_block_dim=case.element_block_dim))
+                                                 element_block_dim=case.element_block_dim,
+                                                 programmatic_launch=case.programmatic_launch))
     control = Control(gravity=(0.0, 0.0, -GRAVITY))
 
     profile = ca_mortar_profile(model, info, slab=probe_slab)

@@ -18,6 +18,7 @@ from functools import partial
 import numpy as np
 import warp as wp
 
+from . import launch_order
 from .kernels import absorbing as k_absorbing
 from .kernels import connectors as k_connectors
 from .kernels import hex8 as k_hex8
@@ -100,6 +101,11 @@ class SolverConfig:
             with 1. Effective only on the CPU with the ``"gather"`` assembly
             (:attr:`ExplicitSolver.cpu_threads_used`); the static solves (the preload) stay on
             one thread.
+        programmatic_launch: in a captured step loop on an sm_90+ CUDA device, let each kernel
+            start while the one before it finishes (programmatic dependent launch,
+            :mod:`warptrack.launch_order`; default True). Every kernel of a step waits for its
+            inputs before it reads them, so the numbers are the same; only the launches overlap.
+            No effect on the CPU, on older GPUs, or without CUDA graphs.
     """
 
     hourglass: str = "stiffness"
@@ -111,6 +117,7 @@ class SolverConfig:
     streams: int = 4
     short_spring_entries: int = 8
     cpu_threads: int = 1
+    programmatic_launch: bool = True
 
     def __post_init__(self):
         if self.hourglass not in HOURGLASS_MODES:
@@ -134,6 +141,8 @@ class SolverConfig:
         n = self.cpu_threads
         if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= CPU_THREADS_MAX):
             raise ValueError(f"cpu_threads = {n!r} is not an integer in [1, {CPU_THREADS_MAX}]")
+        if not isinstance(self.programmatic_launch, bool):
+            raise ValueError(f"programmatic_launch = {self.programmatic_launch!r} is not a bool (true or false)")
 
 
 # -- host wrappers, one per kernel ------------------------------------------------------------
@@ -633,6 +642,19 @@ class ExplicitSolver:
         """Host threads one step's force kernels run on (1 on CUDA and with atomic assembly; see
         :attr:`SolverConfig.cpu_threads`)."""
         return 1 if self._cpu_pool is None else self.config.cpu_threads
+
+    @property
+    def programmatic_launch_used(self) -> bool:
+        """Whether a captured step loop should get programmatic kernel edges
+        (:attr:`SolverConfig.programmatic_launch` on a device that has them)."""
+        return self.config.programmatic_launch and launch_order.supported(self.model.device)
+
+    def prepare_graph(self, graph) -> dict:
+        """Apply :func:`warptrack.launch_order.make_programmatic` to a just-captured step loop
+        when :attr:`programmatic_launch_used`; returns its counts ({} when not applied)."""
+        if not self.programmatic_launch_used:
+            return {}
+        return launch_order.make_programmatic(graph, self.model.device)
 
     # -- time step ---------------------------------------------------------------------------
     def hourglass_coefficients(self, dynamic: bool = True) -> wp.array:
