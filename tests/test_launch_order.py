@@ -12,11 +12,12 @@ import pytest
 import warp as wp
 
 from warptrack import launch_order, verification as V
-from warptrack.builder import set_force_layout
+from warptrack.builder import ModelBuilder, set_force_layout
 from warptrack.case import RESULT_NEUTRAL_KEYS, Case, CaseError, case_from_dict
 from warptrack.kernels import hex8 as k_hex8
 from warptrack.kernels import integrate as k_integrate
 from warptrack.kernels import linalg as k_linalg
+from warptrack.materials import Material
 from warptrack.model import Control
 from warptrack.solver import ExplicitSolver, SolverConfig
 
@@ -111,18 +112,36 @@ def _loop(solver, a, b, dt, pairs, programmatic):
     return counts
 
 
-@pytest.mark.parametrize("layout", ["padded", "builder"])
-def test_programmatic_loop_same_bits(device, layout):
-    """A captured loop of 60 steps on the cantilever gives the same bits with and without
-    programmatic edges: the gather assembly has no atomics, so the GPU result is deterministic
-    and any read of a value before its writer finished would show as a difference (exact
-    comparison, no tolerance). Every kernel → kernel edge is changed (all step kernels wait)."""
+def _block(device):
+    """A clamped elastic block with no loads and no node forces (as bench_step's)."""
+    b = ModelBuilder()
+    b.add_material(Material(name="soil", density=1800.0, youngs_modulus=2.3e7, poisson=0.45))
+    b.add_block("block", (0, 0, 0), (0.8, 0.2, 0.1), (8, 2, 1), 0)
+    b.fix(b.add_node_set("bottom", where=lambda x, y, z: z < 1e-9))
+    return b.finalize(device)
+
+
+@pytest.mark.parametrize("model_kind,layout", [("cantilever", "padded"), ("cantilever", "builder"),
+                                               ("block", "builder")])
+def test_programmatic_loop_same_bits(device, model_kind, layout):
+    """A captured loop of 20 steps gives the same bits with and without programmatic edges: the
+    gather assembly has no atomics (the cantilever's tip load is added by its own kernel, on a
+    side stream), so the GPU result is deterministic and any read of a value before its writer
+    finished would show as a difference (exact comparison, no tolerance). Every kernel → kernel
+    edge is changed (all step kernels wait). The graph has a bounded number of edges per step:
+    a side stream without work is not forked (before, its capture dependencies piled up and 100
+    steps of the block had 5,149 edges): the block's step is element kernel → integrator (2 per
+    step), the cantilever's adds the load kernel beside the element kernel (4 per step)."""
     if not (device.startswith("cuda") and launch_order.supported(device)):
         pytest.skip("programmatic launch needs an sm_90+ CUDA device")
-    model, _, _ = V.cantilever((20, 2, 2), device)
+    if model_kind == "cantilever":
+        model, _, _ = V.cantilever((20, 2, 2), device)
+    else:
+        model = _block(device)
     if layout == "padded":
         set_force_layout(model, "padded")
     solver = ExplicitSolver(model, SolverConfig(force_assembly="gather"))
+    assert solver.streams_used == 3  # the default 4 streams: two node-force streams, one group
     dt = solver.stable_dt()
     runs = []
     for programmatic in (False, True):
@@ -133,9 +152,10 @@ def test_programmatic_loop_same_bits(device, layout):
     assert np.abs(runs[0][0]).max() > 0
     for x, y in zip(runs[0][:3], runs[1][:3]):
         assert np.array_equal(x, y)
-    counts = runs[1][3]
-    assert counts["kernel_edges"] >= 2 * 20 - 1
-    assert counts["programmatic"] == counts["kernel_edges"]
+    counts, steps = runs[1][3], 20
+    assert counts["programmatic"] == counts["kernel_edges"] == counts["edges"]
+    per_step = 4 if model_kind == "cantilever" else 2
+    assert steps * per_step - per_step <= counts["edges"] <= steps * per_step
 
 
 def test_edge_into_kernel_that_does_not_wait_kept(device):

@@ -795,27 +795,29 @@ class ExplicitSolver:
                 self.eval_node_forces(state_in, state_out, control, dt)
             else:  # side streams fork from the device's stream and join it before the integrator
                 main = wp.get_stream(model.device)
-                for side, fork in zip(self._side_streams, self._fork_events):
-                    side.wait_stream(main, event=fork)
+                used = self._side_streams_used()
+                for k in used:
+                    self._side_streams[k].wait_stream(main, event=self._fork_events[k])
                 if self._split_node_forces:
-                    with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                    with wp.ScopedStream(self._side_streams[0] if 0 in used else main, sync_enter=False):
                         self.eval_coupling_forces(state_in, state_out, dt)
-                    with wp.ScopedStream(self._extension_stream(), sync_enter=False):
+                    ext = len(self._side_streams) - 1
+                    with wp.ScopedStream(self._side_streams[ext] if ext in used else main, sync_enter=False):
                         self.eval_boundary_forces(state_in, state_out, control, dt)
                 else:
-                    with wp.ScopedStream(self._side_streams[0], sync_enter=False):
+                    with wp.ScopedStream(self._side_streams[0] if 0 in used else main, sync_enter=False):
                         self.eval_node_forces(state_in, state_out, control, dt)
                 groups = [main] + self._group_side_streams
                 self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
                                           group_streams=[groups[g % len(groups)] for g in range(len(model.hex_groups))])
-                for side, join in zip(self._side_streams, self._join_events):
-                    main.wait_stream(side, event=join)
+                for k in used:
+                    main.wait_stream(self._side_streams[k], event=self._join_events[k])
                 self._deferred_pending = False  # the join waited for it
             integrate_nodes(model, state_in, self.node_f, self.node_f_ext, control, dt, state_out,
                             self._hex_force_flat, buffers_used=self.force_buffers_used())
             if self._cpu_pool is not None:
                 self._cpu_warm.add(energy)
-        if defer_extensions and self._side_streams:
+        if defer_extensions and self._side_streams and model.extensions:  # (their stream is in use)
             side = self._extension_stream()
             side.wait_stream(wp.get_stream(model.device), event=self._deferred_event)  # after the integrator
             with wp.ScopedStream(side, sync_enter=False):
@@ -837,6 +839,25 @@ class ExplicitSolver:
         internal = (m.connector_count or m.spring_count or m.face_count or m.extensions
                     or self.config.force_assembly != "gather")
         return bool(internal), bool(m.load_count or m.extensions)
+
+    def _side_streams_used(self) -> list[int]:
+        """Indices of the side streams that get work in this step: the element groups' always;
+        the node-force streams only when the model has forces of their kind (connectors and
+        springs; absorbing faces, nodal loads and extensions), else those forces' (empty) launches
+        stay on the device's stream. A stream forked and joined without work would carry the
+        capture's dependencies on from step to step, and a captured loop of n steps would get
+        O(n²) redundant graph edges (5,149 for 100 steps of the bench block, benchmarks/NOTES.md
+        §37). Decided at each step from the model's counts, like :meth:`force_buffers_used`."""
+        m = self.model
+        coupling = bool(m.connector_count or m.spring_count)
+        boundary = bool(m.face_count or m.load_count or m.extensions)
+        n = len(self._side_streams)
+        groups = range(1, 1 + len(self._group_side_streams))
+        if self._split_node_forces:
+            node = ([0] if coupling else []) + ([n - 1] if boundary else [])
+        else:
+            node = [0] if (coupling or boundary) else []
+        return sorted(set(node) | set(groups))
 
     def _extension_stream(self):
         """The side stream of the extensions' forces (and of a deferred extension advance)."""
