@@ -15,7 +15,8 @@ stream), then:
   way on one stream: the chain alone [µs]. Replayed alone, a kernel finds more of its data in the
   L2 cache than in the whole step, so these are lower bounds;
 - the whole step (``solver.step``, a→b, b→a) is captured ``--repeat`` times and replayed, for each
-  ``--variants`` entry STREAMS:SHORT[:defer] (``SolverConfig.streams``, ``short_spring_entries``;
+  ``--variants`` entry STREAMS:SHORT[:defer][:pdl] (``SolverConfig.streams``, ``short_spring_entries``;
+  ``pdl``: with programmatic kernel edges, ``SolverConfig.programmatic_launch``;
   ``defer``: the first step of each pair defers the extensions' energy account to the second's
   side stream, as every step of a run's chunk but its last does).
 
@@ -64,9 +65,10 @@ def record_step(solver, a, b, control, dt) -> list:
     return records
 
 
-def graph_time(device, body, repeat: int, replays: int = 5) -> float:
+def graph_time(device, body, repeat: int, replays: int = 5, prepare=None) -> float:
     """Seconds per call of ``body()`` when ``repeat`` calls are one CUDA graph (replayed
-    ``replays`` times after a warm-up). On the CPU (to check this script) the calls run eagerly."""
+    ``replays`` times after a warm-up; ``prepare(graph)`` edits it first, e.g.
+    ``ExplicitSolver.prepare_graph``). On the CPU (to check this script) the calls run eagerly."""
     if device.is_cpu:
         body()
         t0 = time.perf_counter()
@@ -76,6 +78,8 @@ def graph_time(device, body, repeat: int, replays: int = 5) -> float:
     with wp.ScopedCapture(device=device) as cap:
         for _ in range(repeat):
             body()
+    if prepare is not None:
+        prepare(cap.graph)
     wp.capture_launch(cap.graph)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
@@ -99,7 +103,7 @@ def main(argv=None):
     p.add_argument("--width", default="full", choices=["half", "full"])
     p.add_argument("--repeat", type=int, default=100)
     p.add_argument("--variants", nargs="*", default=["4:8", "4:8:defer", "2:8", "2:8:defer"],
-                   help="STREAMS:SHORT_SPRING_ENTRIES[:defer] of each whole-step timing")
+                   help="STREAMS:SHORT_SPRING_ENTRIES[:defer][:pdl] of each whole-step timing")
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -138,8 +142,10 @@ def main(argv=None):
     steps = []
     for v in args.variants:
         parts = v.split(":")
-        streams, short, defer = int(parts[0]), int(parts[1]), parts[2:] == ["defer"]
-        cfg = dataclasses.replace(solver.config, streams=streams, short_spring_entries=short)
+        streams, short = int(parts[0]), int(parts[1])
+        defer, pdl = "defer" in parts[2:], "pdl" in parts[2:]
+        cfg = dataclasses.replace(solver.config, streams=streams, short_spring_entries=short,
+                                  programmatic_launch=pdl)
         s = ExplicitSolver(model, cfg)
         s.step(a, b, control, dt)
         s.step(b, a, control, dt)
@@ -148,10 +154,12 @@ def main(argv=None):
         def pair(s=s, defer=defer):
             s.step(a, b, control, dt, defer_extensions=defer)
             s.step(b, a, control, dt)
-        us = 1e6 * graph_time(device, pair, max(1, args.repeat // 2)) / 2
+        us = 1e6 * graph_time(device, pair, max(1, args.repeat // 2), prepare=s.prepare_graph) / 2
         steps.append({"streams": streams, "short_spring_entries": short, "defer_extensions": defer,
+                      "programmatic_launch": s.programmatic_launch_used,
                       "streams_used": s.streams_used, "us_per_step": us})
-        print(f"step streams {streams} short {short}{' defer' if defer else ''}: {us:8.2f} us", flush=True)
+        print(f"step streams {streams} short {short}{' defer' if defer else ''}{' pdl' if pdl else ''}: "
+              f"{us:8.2f} us", flush=True)
     rec = {"preset": args.preset, "width": args.width, "elements": model.hex_count, "nodes": model.node_count,
            "springs": model.spring_count, "absorbing_faces": model.face_count, "dt_s": dt, "repeat": args.repeat,
            "config": dataclasses.asdict(solver.config), "launches_per_step": len(records),

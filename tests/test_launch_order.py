@@ -184,3 +184,29 @@ def test_edge_into_kernel_that_does_not_wait_kept(device):
     assert out[0][0] == out[1][0] == 0.75
     assert np.array_equal(out[0][1], out[1][1])
     assert np.all(out[1][1] == 4.0)  # z = α·(−x)·free + β·x = −2 + 6
+
+
+def test_chain_policy_leaves_forks_and_joins(device):
+    """A diamond of four advance_time kernels over two streams (fork after the first, join before
+    the last): "all" makes its four edges programmatic, "chain" none of them (each is a fork or a
+    join), and both graphs give the same time (0.5 + 0.25 + 0.125 + 1.0 on two clocks)."""
+    if not (device.startswith("cuda") and launch_order.supported(device)):
+        pytest.skip("programmatic launch needs an sm_90+ CUDA device")
+    side = wp.Stream(device)
+    for edges, expected in (("all", 4), ("chain", 0)):
+        t = wp.zeros(1, dtype=wp.float64, device=device)
+        s = wp.zeros(1, dtype=wp.float64, device=device)
+        u = wp.zeros(1, dtype=wp.float64, device=device)
+        with wp.ScopedCapture(device=device) as cap:
+            main = wp.get_stream(device)
+            wp.launch(k_integrate.advance_time, dim=1, inputs=[t, 0.5], outputs=[t], device=device)
+            side.wait_stream(main)
+            with wp.ScopedStream(side, sync_enter=False):
+                wp.launch(k_integrate.advance_time, dim=1, inputs=[t, 0.25], outputs=[s], device=device)
+            wp.launch(k_integrate.advance_time, dim=1, inputs=[t, 0.125], outputs=[u], device=device)
+            main.wait_stream(side)
+            wp.launch(k_integrate.advance_time, dim=1, inputs=[s, 1.0], outputs=[s], device=device)
+        counts = launch_order.make_programmatic(cap.graph, edges=edges)
+        assert counts == {"edges": 4, "kernel_edges": 4, "programmatic": expected}
+        wp.capture_launch(cap.graph)
+        assert (t.numpy()[0], u.numpy()[0], s.numpy()[0]) == (0.5, 0.625, 1.75)

@@ -39,6 +39,11 @@ _DEPENDENCY_PROGRAMMATIC = 1
 #: the first compute capability with griddepcontrol
 MIN_ARCH = 90
 
+#: which eligible edges :func:`make_programmatic` changes by default: "all", or "chain" (only an
+#: edge whose source has no other dependent and whose destination no other dependency: the
+#: links of one stream's chain, not a fork or a join between streams)
+EDGES = "all"
+
 _WARP_NAME = re.compile(r"^(?P<key>.+)_[0-9a-f]{8}_cuda_kernel_forward$")
 
 
@@ -171,12 +176,13 @@ def _kernel_name(cu, node) -> str | None:
     return name.value.decode() if name.value else None
 
 
-def make_programmatic(graph, device=None) -> dict:
+def make_programmatic(graph, device=None, edges: str | None = None) -> dict:
     """Make every kernel → kernel edge of a captured, not yet launched ``graph`` (``wp.Graph``
     from ``wp.capture_end``/``wp.ScopedCapture``) programmatic where the dependent kernel waits
-    for its inputs. Returns counts: ``edges`` (all), ``programmatic`` (changed) and
-    ``kernel_edges`` (between two kernel nodes). A device without the feature, or a graph
-    already instantiated, is refused with a RuntimeError naming the reason."""
+    for its inputs (``edges``: "all" or "chain", see :data:`EDGES`). Returns counts: ``edges``
+    (all), ``kernel_edges`` (between two kernel nodes) and ``programmatic`` (changed). A device
+    without the feature, or a graph already instantiated, is refused with a RuntimeError naming
+    the reason."""
     d = wp.get_device(device if device is not None else graph.device)
     if not supported(d):
         raise RuntimeError(f"programmatic launch needs a CUDA device of sm_{MIN_ARCH}+ and a CUDA 12.3+ "
@@ -184,6 +190,9 @@ def make_programmatic(graph, device=None) -> dict:
     if graph.graph_exec is not None:
         raise RuntimeError("programmatic launch: the graph was already instantiated (launched); "
                            "apply make_programmatic right after the capture")
+    edges = EDGES if edges is None else edges
+    if edges not in ("all", "chain"):
+        raise ValueError(f"edges = {edges!r} is not one of 'all', 'chain'")
     cu = _driver()
     waiting = waiting_kernel_keys()
     with d.context_guard:
@@ -209,6 +218,10 @@ def make_programmatic(graph, device=None) -> dict:
                 names[node] = name is not None and key_of_function_name(name) in waiting
             return names[node]
 
+        out_degree, in_degree = {}, {}
+        for j in range(count):
+            out_degree[src[j]] = out_degree.get(src[j], 0) + 1
+            in_degree[dst[j]] = in_degree.get(dst[j], 0) + 1
         kernel_edges = changed = 0
         for j in range(count):
             a, b = src[j], dst[j]
@@ -216,6 +229,8 @@ def make_programmatic(graph, device=None) -> dict:
                 continue
             kernel_edges += 1
             if data[j].type != 0 or data[j].from_port != 0 or not waits(b):
+                continue
+            if edges == "chain" and (out_degree[a] != 1 or in_degree[b] != 1):
                 continue
             fa, fb = (ctypes.c_void_p * 1)(a), (ctypes.c_void_p * 1)(b)
             old = (_EdgeData * 1)(data[j])
