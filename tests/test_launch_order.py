@@ -131,7 +131,9 @@ def test_programmatic_loop_same_bits(device, model_kind, layout):
     edge is changed (all step kernels wait). The graph has a bounded number of edges per step:
     a side stream without work is not forked (before, its capture dependencies piled up and 100
     steps of the block had 5,149 edges): the block's step is element kernel → integrator (2 per
-    step), the cantilever's adds the load kernel beside the element kernel (4 per step)."""
+    step); the cantilever's adds the load kernel on a side stream, which depends on the fork (the
+    previous integrator) and on its stream's previous kernel (a capture merges a stream's
+    dependencies with the event's), and the integrator on it: 5 per step."""
     if not (device.startswith("cuda") and launch_order.supported(device)):
         pytest.skip("programmatic launch needs an sm_90+ CUDA device")
     if model_kind == "cantilever":
@@ -154,7 +156,7 @@ def test_programmatic_loop_same_bits(device, model_kind, layout):
         assert np.array_equal(x, y)
     counts, steps = runs[1][3], 20
     assert counts["programmatic"] == counts["kernel_edges"] == counts["edges"]
-    per_step = 4 if model_kind == "cantilever" else 2
+    per_step = 5 if model_kind == "cantilever" else 2
     assert steps * per_step - per_step <= counts["edges"] <= steps * per_step
 
 
