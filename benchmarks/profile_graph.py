@@ -16,7 +16,7 @@ stream), then:
   L2 cache than in the whole step, so these are lower bounds;
 - the whole step (``solver.step``, a→b, b→a) is captured ``--repeat`` times and replayed, for each
   ``--variants`` entry STREAMS:SHORT[:defer][:pdl] (``SolverConfig.streams``, ``short_spring_entries``;
-  ``pdl``: with programmatic kernel edges, ``SolverConfig.programmatic_launch``;
+  ``pdl``: every kernel edge made programmatic, ``warptrack.launch_order.make_programmatic``;
   ``defer``: the first step of each pair defers the extensions' energy account to the second's
   side stream, as every step of a run's chunk but its last does).
 
@@ -38,6 +38,7 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).parent))
 from harness import environment, write_json  # noqa: E402
 
+from warptrack import launch_order  # noqa: E402
 from warptrack import scenario as sc_mod  # noqa: E402
 from warptrack.case import load_case, parse_set_options  # noqa: E402
 from warptrack.solver import ExplicitSolver  # noqa: E402
@@ -144,8 +145,7 @@ def main(argv=None):
         parts = v.split(":")
         streams, short = int(parts[0]), int(parts[1])
         defer, pdl = "defer" in parts[2:], "pdl" in parts[2:]
-        cfg = dataclasses.replace(solver.config, streams=streams, short_spring_entries=short,
-                                  programmatic_launch=pdl)
+        cfg = dataclasses.replace(solver.config, streams=streams, short_spring_entries=short)
         s = ExplicitSolver(model, cfg)
         s.step(a, b, control, dt)
         s.step(b, a, control, dt)
@@ -154,9 +154,13 @@ def main(argv=None):
         def pair(s=s, defer=defer):
             s.step(a, b, control, dt, defer_extensions=defer)
             s.step(b, a, control, dt)
-        us = 1e6 * graph_time(device, pair, max(1, args.repeat // 2), prepare=s.prepare_graph) / 2
+        # :pdl makes every eligible edge programmatic, also over several streams (which the
+        # solver itself does not: ExplicitSolver.programmatic_launch_used)
+        pdl = pdl and launch_order.supported(device)
+        us = 1e6 * graph_time(device, pair, max(1, args.repeat // 2),
+                              prepare=launch_order.make_programmatic if pdl else None) / 2
         steps.append({"streams": streams, "short_spring_entries": short, "defer_extensions": defer,
-                      "programmatic_launch": s.programmatic_launch_used,
+                      "programmatic_launch": pdl,
                       "streams_used": s.streams_used, "us_per_step": us})
         print(f"step streams {streams} short {short}{' defer' if defer else ''}{' pdl' if pdl else ''}: "
               f"{us:8.2f} us", flush=True)

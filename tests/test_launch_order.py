@@ -144,6 +144,9 @@ def test_programmatic_loop_same_bits(device, model_kind, layout):
         set_force_layout(model, "padded")
     solver = ExplicitSolver(model, SolverConfig(force_assembly="gather"))
     assert solver.streams_used == 3  # the default 4 streams: two node-force streams, one group
+    # the solver applies the edges itself only to a one-stream step (the block's, not the
+    # cantilever's with its load kernel on a side stream); the test applies them to both
+    assert solver.programmatic_launch_used == (model_kind == "block")
     dt = solver.stable_dt()
     runs = []
     for programmatic in (False, True):

@@ -73,7 +73,9 @@ class Case:
             the size: a speed setting); ``SolverConfig.element_block_dim``.
         programmatic_launch: on an sm_90+ GPU with ``cuda_graph``, let each kernel of the captured
             steps start while the one before it finishes (default true; the same numbers: only the
-            launches overlap); ``SolverConfig.programmatic_launch``.
+            launches overlap), where a step runs on one stream (``solver.streams = 1``; over
+            several streams it was measured slower and is not applied);
+            ``SolverConfig.programmatic_launch``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to
             ``solver.DIRECT_MAX_DOFS`` DOFs, else the host CG, AMG-preconditioned from

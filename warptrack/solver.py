@@ -105,7 +105,9 @@ class SolverConfig:
             start while the one before it finishes (programmatic dependent launch,
             :mod:`warptrack.launch_order`; default True). Every kernel of a step waits for its
             inputs before it reads them, so the numbers are the same; only the launches overlap.
-            No effect on the CPU, on older GPUs, or without CUDA graphs.
+            Applied only to a step that runs on one stream (:attr:`ExplicitSolver.
+            programmatic_launch_used`: measured faster there, slower over four streams). No
+            effect on the CPU, on older GPUs, or without CUDA graphs.
     """
 
     hourglass: str = "stiffness"
@@ -645,9 +647,15 @@ class ExplicitSolver:
 
     @property
     def programmatic_launch_used(self) -> bool:
-        """Whether a captured step loop should get programmatic kernel edges
-        (:attr:`SolverConfig.programmatic_launch` on a device that has them)."""
-        return self.config.programmatic_launch and launch_order.supported(self.model.device)
+        """Whether a captured step loop gets programmatic kernel edges:
+        :attr:`SolverConfig.programmatic_launch`, on a device that has them, for a step whose
+        kernels all run on the device's stream (no side stream gets work). Measured on an H200
+        (benchmarks/NOTES.md §37): a one-stream step gains (the 93k block 16.6 → 14.5 µs), the
+        paper case's step over four streams loses (6.95 → 7.19 s), so a step over several
+        streams keeps plain edges. Decided from the model's counts at the call, like
+        :meth:`force_buffers_used`."""
+        return (self.config.programmatic_launch and launch_order.supported(self.model.device)
+                and not self._side_streams_used())
 
     def prepare_graph(self, graph) -> dict:
         """Apply :func:`warptrack.launch_order.make_programmatic` to a just-captured step loop
@@ -848,6 +856,8 @@ class ExplicitSolver:
         capture's dependencies on from step to step, and a captured loop of n steps would get
         O(n²) redundant graph edges (5,149 for 100 steps of the bench block, benchmarks/NOTES.md
         §37). Decided at each step from the model's counts, like :meth:`force_buffers_used`."""
+        if not self._side_streams:
+            return []
         m = self.model
         coupling = bool(m.connector_count or m.spring_count)
         boundary = bool(m.face_count or m.load_count or m.extensions)
