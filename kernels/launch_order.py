@@ -7,8 +7,8 @@ an edge (an ordinary launch, a plain graph edge) it returns at once. ``griddepco
 launch_dependents`` then lets the grids that depend on this one be launched while it runs, so
 their start-up overlaps its work. Before sm_90 and on the CPU both compile to nothing.
 
-A kernel may call it only as the first statement of its body (after ``wp.tid()``): nothing it
-reads before the call is guaranteed to be written. The host's graph pass
+A kernel calls it as the first statement of its body (after the docstring, before anything
+else, ``wp.tid()`` included): nothing it reads before the call is guaranteed to be written. The host's graph pass
 (``warptrack.launch_order``) gives a kernel node a programmatic incoming edge only when its
 kernel's source has that form.
 """

@@ -73,8 +73,9 @@ class Case:
             the size: a speed setting); ``SolverConfig.element_block_dim``.
         programmatic_launch: on an sm_90+ GPU with ``cuda_graph``, let each kernel of the captured
             steps start while the one before it finishes (default true; the same numbers: only the
-            launches overlap), where a step runs on one stream (``solver.streams = 1``; over
-            several streams it was measured slower and is not applied);
+            launches overlap), where a step runs on one stream (no side stream gets work:
+            ``solver.streams = 1``; the track's models have node forces, so with more streams it is
+            not applied: measured slower there);
             ``SolverConfig.programmatic_launch``.
         preload_method: how the gravity preload's static solves are done: "auto" (default: on a
             CPU the direct sparse LU for a viscoelastic (Prony) model up to

@@ -12,10 +12,14 @@ The start-up of one kernel thus overlaps the end of the one before.
 That is safe only for a kernel that waits before it reads or writes anything, so
 :func:`make_programmatic` changes an edge only where the dependent node's kernel was written
 that way: its body starts with ``inputs_ready()`` (:mod:`warptrack.kernels.launch_order`),
-which is read from the kernel's source (:func:`waiting_kernel_keys`). Every other edge (from
-or to a copy, a memset, a kernel of Warp's own or one of ours that does not wait) is left as it
-is. The results are the same numbers: the ordering of every read and write is kept, only the
-launch overlaps.
+which is read from the kernel's source (:func:`waiting_kernel_keys`) and matched by Warp's key
+in the node's function name. Every other edge (from or to a copy or a memset, into a kernel of
+Warp's own or one of ours that does not wait) is left as it is; the kernel an edge comes from
+need not wait. Limitation: the match is by key, so a kernel defined outside warptrack (in a
+model extension, say) with the same qualified name as one of ours (``advance_time``) would be
+taken for it; the solver applies the edges only to a one-stream step, which a model with an
+extension has only with ``streams = 1``. The results are the same numbers: the ordering of
+every read and write is kept, only the launch overlaps.
 
 The pass edits the graph that ``wp.capture_end`` returns, before Warp instantiates it at the
 first ``wp.capture_launch``. It calls the CUDA driver (``cuGraphGetEdges`` and friends, CUDA
@@ -125,10 +129,13 @@ def key_of_function_name(name: str) -> str | None:
 
 
 def supported(device) -> bool:
-    """Whether ``device`` can run programmatic edges: a CUDA device of sm_90 or later whose driver
-    exports the CUDA 12.3 graph-edge calls."""
+    """Whether ``device`` can run programmatic edges: a CUDA device of sm_90 or later, for which
+    Warp also compiles sm_90+ code, whose driver exports the CUDA 12.3 graph-edge calls."""
     d = wp.get_device(device)
-    if not d.is_cuda or d.arch < MIN_ARCH:
+    # the arch Warp compiles for, not the card's: with PTX it can be lower (wp.config.
+    # ptx_target_arch, or the oldest GPU of the machine), and below sm_90 inputs_ready()
+    # compiles to nothing, so a programmatic edge would let a kernel read too early
+    if not d.is_cuda or d.arch < MIN_ARCH or (d.get_cuda_compile_arch() or 0) < MIN_ARCH:
         return False
     try:
         _driver()
@@ -236,6 +243,9 @@ def make_programmatic(graph, device=None, edges: str | None = None) -> dict:
             old = (_EdgeData * 1)(data[j])
             new = (_EdgeData * 1)(_EdgeData(_PORT_PROGRAMMATIC, 0, _DEPENDENCY_PROGRAMMATIC))
             _check(cu.cuGraphRemoveDependencies_v2(graph.graph, fa, fb, old, 1), "cuGraphRemoveDependencies")
-            _check(cu.cuGraphAddDependencies_v2(graph.graph, fa, fb, new, 1), "cuGraphAddDependencies")
+            result = cu.cuGraphAddDependencies_v2(graph.graph, fa, fb, new, 1)
+            if result != 0:  # put the plain edge back: the graph must keep every dependency
+                _check(cu.cuGraphAddDependencies_v2(graph.graph, fa, fb, old, 1), "cuGraphAddDependencies")
+                _check(result, "cuGraphAddDependencies (programmatic)")
             changed += 1
     return {"edges": count, "kernel_edges": kernel_edges, "programmatic": changed}

@@ -360,15 +360,15 @@ class ChunkRunner:
                 warnings.warn(f"CUDA graph capture failed ({exc}); launching kernels one by one", stacklevel=2)
                 self.graph = False
                 return self._launch(a, b, k)
-            self.programmatic = self.solver.prepare_graph(cap.graph) if self._programmatic_ok else {}
             entry = self._graphs[key] = (cap.graph, after)
-            if self.programmatic.get("programmatic"):
+            if self._programmatic_ok and self.solver.programmatic_launch_used:
                 try:
+                    self.programmatic = self.solver.prepare_graph(cap.graph)
                     wp.capture_launch(cap.graph)  # instantiates the edited graph
-                except RuntimeError as exc:  # pragma: no cover (CUDA only)
+                except (RuntimeError, OSError, AttributeError) as exc:  # pragma: no cover (CUDA only)
                     import warnings
 
-                    warnings.warn(f"the CUDA graph with programmatic edges did not instantiate ({exc}); "
+                    warnings.warn(f"the CUDA graph's programmatic edges failed ({exc}); "
                                   "capturing it again without them", stacklevel=2)
                     self._programmatic_ok, self.programmatic = False, {}
                     del self._graphs[key]

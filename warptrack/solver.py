@@ -635,8 +635,10 @@ class ExplicitSolver:
 
     @property
     def streams_used(self) -> int:
-        """CUDA streams one step runs on (1 on the CPU and with atomic assembly; see
-        :attr:`SolverConfig.streams`)."""
+        """CUDA streams made for a step (1 on the CPU and with atomic assembly; see
+        :attr:`SolverConfig.streams`). A step forks only the side streams that get work
+        (:meth:`_side_streams_used`), so a model without node forces and with one element group
+        runs on the device's stream alone whatever this says."""
         return 1 + len(self._side_streams)
 
     @property
@@ -650,10 +652,11 @@ class ExplicitSolver:
         """Whether a captured step loop gets programmatic kernel edges:
         :attr:`SolverConfig.programmatic_launch`, on a device that has them, for a step whose
         kernels all run on the device's stream (no side stream gets work). Measured on an H200
-        (benchmarks/NOTES.md §37): a one-stream step gains (the 93k block 16.6 → 14.5 µs), the
-        paper case's step over four streams loses (6.95 → 7.19 s), so a step over several
-        streams keeps plain edges. Decided from the model's counts at the call, like
-        :meth:`force_buffers_used`."""
+        (benchmarks/NOTES.md §37, code of 527d254): the 93k block's step gained (16.6 → 14.5 µs;
+        its kernels ran on the device's stream, though that code still forked and joined two
+        empty side streams), the paper case's step over four busy streams lost (6.95 → 7.19 s),
+        so a step over several streams keeps plain edges. Decided from the model's counts at the
+        call, like :meth:`force_buffers_used`."""
         return (self.config.programmatic_launch and launch_order.supported(self.model.device)
                 and not self._side_streams_used())
 
