@@ -5,7 +5,6 @@ accounting and the moving constant load. The wheel–rail contact itself (point 
 import warp as wp
 
 from .launch_order import inputs_ready
-
 from .vehicle import find_segment, rail_field, rail_weights, sample_uniform_table
 
 wp.set_module_options({"enable_backward": False})

@@ -22,9 +22,8 @@ Finite Elements*, §8.4; Belytschko & Bindeman, CMAME 105 (1993) 225–260; Puso
 
 import warp as wp
 
-from .launch_order import inputs_ready
-
 from .hourglass import enhanced_mean_diagonal, enhanced_resultants
+from .launch_order import inputs_ready
 
 wp.set_module_options({"enable_backward": False})
 

@@ -8,9 +8,9 @@ launch_dependents`` then lets the grids that depend on this one be launched whil
 their start-up overlaps its work. Before sm_90 and on the CPU both compile to nothing.
 
 A kernel calls it as the first statement of its body (after the docstring, before anything
-else, ``wp.tid()`` included): nothing it reads before the call is guaranteed to be written. The host's graph pass
-(``warptrack.launch_order``) gives a kernel node a programmatic incoming edge only when its
-kernel's source has that form.
+else, ``wp.tid()`` included): nothing it reads before the call is guaranteed to be written.
+The host's graph pass (``warptrack.launch_order``) gives a kernel node a programmatic incoming
+edge only when its kernel's source has that form.
 """
 
 import warp as wp

@@ -6,9 +6,8 @@ records replays correctly; rows past the buffer's end are dropped (the host size
 
 import warp as wp
 
-from .launch_order import inputs_ready
-
 from .hex8 import vec6
+from .launch_order import inputs_ready
 
 wp.set_module_options({"enable_backward": False})
 

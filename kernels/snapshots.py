@@ -9,9 +9,8 @@ not written, but the counter still counts them, so the host can report dropped s
 
 import warp as wp
 
-from .launch_order import inputs_ready
-
 from .hex8 import vec6
+from .launch_order import inputs_ready
 
 wp.set_module_options({"enable_backward": False})
 

@@ -809,14 +809,17 @@ class ExplicitSolver:
                 used = self._side_streams_used()
                 for k in used:
                     self._side_streams[k].wait_stream(main, event=self._fork_events[k])
+
+                def on(k):  # side stream k if it was forked, else the device's stream
+                    return wp.ScopedStream(self._side_streams[k] if k in used else main, sync_enter=False)
+
                 if self._split_node_forces:
-                    with wp.ScopedStream(self._side_streams[0] if 0 in used else main, sync_enter=False):
+                    with on(0):
                         self.eval_coupling_forces(state_in, state_out, dt)
-                    ext = len(self._side_streams) - 1
-                    with wp.ScopedStream(self._side_streams[ext] if ext in used else main, sync_enter=False):
+                    with on(len(self._side_streams) - 1):  # the extension stream
                         self.eval_boundary_forces(state_in, state_out, control, dt)
                 else:
-                    with wp.ScopedStream(self._side_streams[0] if 0 in used else main, sync_enter=False):
+                    with on(0):
                         self.eval_node_forces(state_in, state_out, control, dt)
                 groups = [main] + self._group_side_streams
                 self.eval_internal_forces(state_in, state_out, dt, self.node_f, self.hex_force,
